@@ -1,0 +1,54 @@
+"""Command line: ``symmotor reproduce`` and ``symmotor bench``."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _reproduce(args):
+    from . import experiments  # noqa: F401  (registers the sections)
+    from .report import SECTIONS, run_sections
+    names = args.only.split(",") if args.only else list(SECTIONS)
+    names = [n.strip() for n in names if n.strip()]
+    try:
+        _, text = run_sections(names, args.out, quick=args.quick, seed=args.seed)
+    except ValueError as exc:
+        print(f"symmotor reproduce: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        sys.stdout.write(text + "\n")
+    else:
+        print(f"wrote {args.out}/results.json and {args.out}/report.md", file=sys.stderr)
+    return 0
+
+
+def main(argv=None):
+    """Entry point of the ``symmotor`` console script."""
+    parser = argparse.ArgumentParser(prog="symmotor", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    rep = sub.add_parser("reproduce", help="run the thesis reproduction and write a report")
+    rep.add_argument("--only", metavar="SECTION[,SECTION]",
+                     help="comma-separated sections to run (default: all)")
+    rep.add_argument("--quick", action="store_true",
+                     help="shrink long experiments (seconds, for tests)")
+    rep.add_argument("--out", default="out", help="output folder (default: out)")
+    rep.add_argument("--json", action="store_true",
+                     help="print the results JSON on stdout and nothing else")
+    rep.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    rep.set_defaults(func=_reproduce)
+    sub.add_parser("sections", help="list the reproduce sections").set_defaults(
+        func=_list_sections)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def _list_sections(args):
+    from . import experiments  # noqa: F401
+    from .report import SECTIONS
+    for s in sorted(SECTIONS.values(), key=lambda s: (s.order, s.name)):
+        print(f"{s.name:24s} {s.title}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
