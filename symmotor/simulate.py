@@ -45,7 +45,9 @@ def make_integrator(name, dae, times, method="rk", substeps=5, rtol=1e-10, atol=
     if method == "rk":
         if int(substeps) != substeps or substeps < 1:
             raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-        opts = {"number_of_finite_elements": int(substeps)}
+        # CasADi's option is the *total* number of finite elements over the horizon
+        # (at least one per output interval), not a number per interval.
+        opts = {"number_of_finite_elements": int(substeps) * (len(times) - 1)}
     elif method == "cvodes":
         opts = {"reltol": rtol, "abstol": atol}
     else:
