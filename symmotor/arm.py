@@ -111,6 +111,15 @@ def _columns(a, rows, name):
     raise ValueError(f"{name} must have shape ({rows},) or (N, {rows}), got {arr.shape}")
 
 
+def _point(a, name):
+    """One point (2,) (or a batch of one) -> (2,) float array; a larger batch is an error."""
+    cols, _ = _columns(a, 2, name)
+    if cols.shape[1] != 1:
+        raise ValueError(f"{name} must be one point of shape (2,) for this method, got "
+                         f"a batch of {cols.shape[1]}")
+    return cols[:, 0]
+
+
 def _rows(dm, single):
     out = np.asarray(dm, dtype=float)
     return out[:, 0] if single else out.T
@@ -158,21 +167,21 @@ class Arm:
 
     def jacobian(self, q):
         """2x2 hand Jacobian at ``q``, (4.2)."""
-        return np.asarray(self.functions["jacobian"](_columns(q, 2, "q")[0][:, 0]))
+        return np.asarray(self.functions["jacobian"](_point(q, "q")))
 
     def jacobian_dot(self, q, dq):
         """2x2 time derivative of the Jacobian, (4.3)."""
         return np.asarray(self.functions["jacobian_dot"](
-            _columns(q, 2, "q")[0][:, 0], _columns(dq, 2, "dq")[0][:, 0]))
+            _point(q, "q"), _point(dq, "dq")))
 
     def inertia(self, q):
         """2x2 inertia matrix H at ``q``, (A.2)."""
-        return np.asarray(self.functions["inertia"](_columns(q, 2, "q")[0][:, 0]))
+        return np.asarray(self.functions["inertia"](_point(q, "q")))
 
     def coriolis(self, q, dq):
         """2x2 Coriolis/centripetal matrix C at ``(q, dq)``, (A.2)."""
         return np.asarray(self.functions["coriolis"](
-            _columns(q, 2, "q")[0][:, 0], _columns(dq, 2, "dq")[0][:, 0]))
+            _point(q, "q"), _point(dq, "dq")))
 
     def check_reach(self, x):
         """Raise ``ValueError`` unless every hand position in ``x`` is strictly reachable
@@ -196,6 +205,6 @@ class Arm:
 
     def accel(self, q, dq, q_eq, force=(0.0, 0.0)):
         """Joint acceleration of ``H qdd + C dq + B dq + K q = K q_eq + J^T force``."""
-        args = [_columns(a, 2, n)[0][:, 0] for a, n in
+        args = [_point(a, n) for a, n in
                 ((q, "q"), (dq, "dq"), (q_eq, "q_eq"), (force, "force"))]
         return np.asarray(self.functions["accel"](*args), dtype=float)[:, 0]
