@@ -116,10 +116,11 @@ def step_size(err_norm, alpha, tol=0.0, ramp=0.0):
     ``alpha``; ``alpha`` beyond. ``ramp = 0`` is the plain boundary layer. CasADi
     expression, generic over SX/MX/DM.
     """
+    hard = ca.if_else(err_norm < tol, 0, alpha)
     if isinstance(ramp, (int, float)) and ramp == 0:
-        return ca.if_else(err_norm < tol, 0, alpha)
-    s = ca.fmin(ca.fmax((err_norm - tol) / ramp, 0), 1)
-    return alpha * s * s * (3 - 2 * s)
+        return hard
+    s = ca.fmin(ca.fmax((err_norm - tol) / ca.fmax(ramp, 1e-300), 0), 1)
+    return ca.if_else(ramp > 0, alpha * s * s * (3 - 2 * s), hard)
 
 
 def online_update(W, g, err, rate):
@@ -210,9 +211,7 @@ class RBFNet:
         alpha, tol, ramp = ca.SX.sym("alpha"), ca.SX.sym("tol"), ca.SX.sym("ramp")
         g = self.grid.activations(u)
         err = t - ca.mtimes(W, g)
-        en = ca.norm_2(err)
-        s = ca.fmin(ca.fmax((en - tol) / ca.fmax(ramp, 1e-300), 0), 1)
-        rate = ca.if_else(ramp > 0, alpha * s * s * (3 - 2 * s), step_size(en, alpha, tol))
+        rate = step_size(ca.norm_2(err), alpha, tol, ramp)
         return ca.Function(f"{self.name}_step", [W, u, t, alpha, tol, ramp],
                            [online_update(W, g, err, rate), err],
                            ["W", "u", "target", "alpha", "tol", "ramp"], ["W_next", "err"])
