@@ -1,0 +1,315 @@
+"""The multi-module controller of section 5.2, updated every 5 ms (tasks of chapter 7).
+
+One 5 ms step, written once in CasADi symbols:
+
+1. measure the hand ``x, xdot`` and acceleration ``xdd`` (4.3) at the sample;
+2. forward estimates ``xdd_hat_i = phi_i(x, xdot, u; V_i)`` (5.1), blended (5.7);
+3. responsibilities and variances follow the gating strategy's rates (5.4)-(5.6);
+4. forward models learn from ``xdd - xdd_hat`` gated by ``lam_i`` (5.10, 8.7) and inverse
+   models from the feedback error ``u~ = psi_k(x_d) - psi_k(x)`` (7.7, 8.4), both with
+   boundary layers ``tol / lam_i`` and the shaped step (SPEC item 6);
+5. the arm is integrated over the interval by RK4 with the motor command
+   ``u = psi_k(x_d) + sum_i lam_i psi_i(x, xdot, x_d; W_i)`` (5.8) recomputed at every
+   stage (the inverse models integrated with the arm, SPEC pitfalls).
+
+:meth:`Controller.move_function` folds the step over a whole reach (``Function.fold``) so
+that a move is one call into compiled code; only the per-step diagnostics leave it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import casadi as ca
+import numpy as np
+
+from . import arm as arm_mod
+from . import gating as gating_mod
+from .codegen import compiled
+from .params import ArmParams, MoveParams, check_finite, check_positive
+from .rbf import RBFNet, online_update, step_size
+from .trajectory import min_jerk_expr
+
+__all__ = ["ControllerParams", "Module", "Controller", "HYPER"]
+
+#: Order of the run-time hyper-parameter vector passed into the compiled step.
+HYPER = ("alpha_id", "alpha_fd", "tol_id", "ramp_id", "tol_fd", "ramp_fd", "gate_on", "b_c")
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Learning and gating constants of the controller (sections 5.2, 7.5).
+
+    Parameters
+    ----------
+    alpha_id, alpha_fd : float
+        Step sizes of the inverse (0.01) and forward (0.2) dynamic models.
+    tol_id : float
+        Inverse-model boundary layer on the position error [m] (0.004).
+    ramp_id : float
+        Thickness alpha_delta of the shaped step above ``tol_id`` [m] (0.004; 0 gives the
+        plain boundary layer of Fig. 7-16 A).
+    tol_fd : float
+        Forward-model boundary layer on the acceleration error [m/s^2] (0.2).
+    ramp_fd : float
+        Shaped-step thickness for the forward models [m/s^2] (0).
+    fd_error : {"blended", "own"}
+        Forward-model learning signal: the blended error of (5.10)/(8.7) (default, SPEC
+        item 8) or each module's own error.
+    substeps : int
+        RK4 steps per 5 ms interval (1).
+    gating : GatingParams
+        Responsibility and variance filter constants.
+    """
+
+    alpha_id: float = 0.01
+    alpha_fd: float = 0.2
+    tol_id: float = 0.004
+    ramp_id: float = 0.004
+    tol_fd: float = 0.2
+    ramp_fd: float = 0.0
+    fd_error: str = "blended"
+    substeps: int = 1
+    gating: gating_mod.GatingParams = field(default_factory=gating_mod.GatingParams)
+
+    def __post_init__(self):
+        for name in ("alpha_id", "alpha_fd", "tol_id", "ramp_id", "tol_fd", "ramp_fd"):
+            v = check_finite(name, getattr(self, name))
+            if v < 0:
+                raise ValueError(f"{name} must be >= 0, got {float(v)!r}")
+        if self.fd_error not in ("blended", "own"):
+            raise ValueError(f"fd_error must be 'blended' or 'own', got {self.fd_error!r}")
+        if int(self.substeps) != self.substeps or self.substeps < 1:
+            raise ValueError(f"substeps must be an integer >= 1, got {self.substeps!r}")
+
+
+@dataclass
+class Module:
+    """A paired forward (``fd``: x, xdot, u -> xdd) and inverse (``id``: x, xdot, x_d ->
+    u) dynamic model (section 5.2)."""
+
+    fd: RBFNet
+    id: RBFNet
+
+
+def _sym(kind, name, shape):
+    return kind.sym(name, *shape)
+
+
+class Controller:
+    """N modules, a fixed inverse kinematic model, and the 5 ms update (section 5.2).
+
+    Parameters
+    ----------
+    modules : list of Module
+        Forward/inverse pairs; all share one grid per kind.
+    ik : RBFNet or None
+        The learned inverse kinematic model psi_k (5.2); ``None`` uses the exact IK of the
+        arm (for tests and preliminary runs, stated wherever used).
+    params : ControllerParams
+        Learning constants.
+    strategy : str
+        Gating strategy name (see :mod:`symmotor.gating`); ``"softmax"`` is the thesis's.
+    arm_params : ArmParams
+        The arm.
+    move : MoveParams
+        Move timing (1 s minimum-jerk, 1.2 s simulated, 5 ms steps).
+    lam, sig2 : array-like
+        Initial responsibilities (sum 1, positive) and variances (positive).
+    """
+
+    def __init__(self, modules, ik=None, params=None, strategy="softmax", arm_params=None,
+                 move=None, lam=None, sig2=None):
+        if not modules:
+            raise ValueError("a controller needs at least one module")
+        self.modules = list(modules)
+        self.ik = ik
+        self.params = params or ControllerParams()
+        self.strategy = gating_mod.get(strategy)
+        self.arm_params = arm_params or ArmParams()
+        self.move = move or MoveParams()
+        n = len(self.modules)
+        self.lam = np.full(n, 1.0 / n) if lam is None else check_finite("lam", lam).copy()
+        self.sig2 = np.ones(n) if sig2 is None else check_finite("sig2", sig2).copy()
+        if self.lam.shape != (n,) or np.any(self.lam < 0) or abs(self.lam.sum() - 1) > 1e-9:
+            raise ValueError(f"lam must be {n} non-negative numbers summing to 1, "
+                             f"got {self.lam.tolist()}")
+        if self.sig2.shape != (n,) or np.any(self.sig2 <= 0):
+            raise ValueError(f"sig2 must be {n} numbers > 0, got {self.sig2.tolist()}")
+        self._fns = {}
+
+    @property
+    def n(self):
+        """Number of modules."""
+        return len(self.modules)
+
+    # -- the equations ------------------------------------------------------------------
+    def _ik_expr(self, xd, Wk):
+        if self.ik is None:
+            return arm_mod.ik(xd, self.arm_params)
+        return self.ik.output(xd, Wk)
+
+    def command(self, q, dq, xd, Ws, lam, Wk):
+        """Motor command (5.8) and its parts: returns ``u, u_k, x, xdot``."""
+        p = self.arm_params
+        x = arm_mod.fk(q, p)
+        xdot = ca.mtimes(arm_mod.jacobian(q, p), dq)
+        uk = self._ik_expr(xd, Wk)
+        u = uk
+        for i, m in enumerate(self.modules):
+            u = u + lam[i] * m.id.output(ca.vertcat(x, xdot, xd), Ws[i])
+        return u, uk, x, xdot
+
+    def arm_rhs(self, s, xd, Ws, lam, Wk, b_c):
+        """Arm state derivative under the motor command: (4.11) with the curl field."""
+        p = self.arm_params
+        q, dq = s[:2], s[2:]
+        u, _, _, xdot = self.command(q, dq, xd, Ws, lam, Wk)
+        force = b_c * ca.vertcat(-xdot[1], xdot[0])   # CurlField(b_c).matrix @ xdot
+        return ca.vertcat(dq, arm_mod.accel(q, dq, u, force, p)), u
+
+    def learning_rates(self, s, xd, Ws, Vs, lam, sig2, Wk, hyper):
+        """Continuous-time rates of every learned quantity at one instant.
+
+        Returns ``(dW, dV, dlam, dsig2, diag)``: the feedback-error rule (7.7, 8.4), the
+        gated forward rule (5.10, 8.7), the gating strategy's rates (5.4-5.6), all as
+        per-second rates whose Euler step over ``dt`` is the thesis's 5 ms update, and a
+        diagnostics vector ``[x, x_d, xdd, xdd_hat, u]``.
+        """
+        cp, p, dt = self.params, self.arm_params, self.move.dt
+        h = dict(zip(HYPER, ca.vertsplit(hyper)))
+        q, dq = s[:2], s[2:]
+        sdot, u = self.arm_rhs(s, xd, Ws, lam, Wk, h["b_c"])
+        x = arm_mod.fk(q, p)
+        xdot = ca.mtimes(arm_mod.jacobian(q, p), dq)
+        xdd = arm_mod.hand_accel(q, dq, sdot[2:], p)
+        fd_in = ca.vertcat(x, xdot, u)
+        est = [m.fd.output(fd_in, Vs[i]) for i, m in enumerate(self.modules)]
+        blended = sum(lam[i] * est[i] for i in range(self.n))
+        sq_err = ca.vertcat(*[ca.sumsqr(xdd - e) for e in est])
+        dlam, dsig2 = self.strategy.rates(lam, sig2, sq_err, cp.gating)
+        pos_err = ca.norm_2(xd - x)
+        u_tilde = self._ik_expr(xd, Wk) - self._ik_expr(x, Wk)
+        id_in = ca.vertcat(x, xdot, xd)
+        dW, dV = [], []
+        for i, m in enumerate(self.modules):
+            li = ca.fmax(lam[i], 1e-12)
+            r_id = step_size(pos_err, h["alpha_id"], h["tol_id"] / li, h["ramp_id"])
+            dW.append(online_update(0 * Ws[i], m.id.grid.activations(id_in), u_tilde,
+                                    lam[i] * r_id / dt))
+            e = xdd - (blended if cp.fd_error == "blended" else est[i])
+            r_fd = step_size(ca.norm_2(e), h["alpha_fd"], h["tol_fd"] / li, h["ramp_fd"])
+            dV.append(online_update(0 * Vs[i], m.fd.grid.activations(fd_in), e,
+                                    lam[i] * r_fd / dt))
+        diag = ca.vertcat(x, xd, xdd, blended, u)
+        return dW, dV, h["gate_on"] * dlam, dsig2, diag
+
+    # -- compiled functions ---------------------------------------------------------------
+    def _symbols(self, kind=ca.MX):
+        s = kind.sym("s", 4)
+        Ws = [kind.sym(f"W{i}", *m.id.W.shape) for i, m in enumerate(self.modules)]
+        Vs = [kind.sym(f"V{i}", *m.fd.W.shape) for i, m in enumerate(self.modules)]
+        lam, sig2 = kind.sym("lam", self.n), kind.sym("sig2", self.n)
+        Wk = kind.sym("Wk", *(self.ik.W.shape if self.ik is not None else (0, 0)))
+        return s, Ws, Vs, lam, sig2, Wk
+
+    def step_function(self):
+        """``casadi.Function`` of one 5 ms step:
+        (s, W..., V..., lam, sig2, t, target, Wk, hyper) -> (s', W'..., V'..., lam', sig2',
+        diag)."""
+        if "step" in self._fns:
+            return self._fns["step"]
+        mv, cp = self.move, self.params
+        s, Ws, Vs, lam, sig2, Wk = self._symbols()
+        t, target, hyper = ca.MX.sym("t"), ca.MX.sym("target", 4), ca.MX.sym("hyper", len(HYPER))
+        x0, xf = target[:2], target[2:]
+        xd_of = lambda tt: min_jerk_expr(tt, x0, xf, mv.duration)[0]  # noqa: E731
+        dW, dV, dlam, dsig2, diag = self.learning_rates(s, xd_of(t), Ws, Vs, lam, sig2, Wk,
+                                                        hyper)
+        dt = mv.dt
+        Ws2 = [W + dt * d for W, d in zip(Ws, dW)]
+        Vs2 = [V + dt * d for V, d in zip(Vs, dV)]
+        lam2 = lam + dt * dlam
+        sig2_2 = sig2 + dt * dsig2
+        # RK4 for the arm with the updated weights and responsibilities.
+        b_c = hyper[HYPER.index("b_c")]
+        f = lambda ss, tt: self.arm_rhs(ss, xd_of(tt), Ws2, lam2, Wk, b_c)[0]  # noqa: E731
+        h = dt / cp.substeps
+        sk = s
+        for k in range(cp.substeps):
+            tk = t + k * h
+            k1 = f(sk, tk)
+            k2 = f(sk + h / 2 * k1, tk + h / 2)
+            k3 = f(sk + h / 2 * k2, tk + h / 2)
+            k4 = f(sk + h * k3, tk + h)
+            sk = sk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        ins = [s, *Ws, *Vs, lam, sig2, t, target, Wk, hyper]
+        outs = [sk, *Ws2, *Vs2, lam2, sig2_2, ca.vertcat(diag, lam)]
+        names_in = ["s", *[f"W{i}" for i in range(self.n)], *[f"V{i}" for i in range(self.n)],
+                    "lam", "sig2", "t", "target", "Wk", "hyper"]
+        names_out = [n + "_next" for n in names_in[:3 + 2 * self.n]] + ["diag"]
+        fn = ca.Function("controller_step", ins, outs, names_in, names_out)
+        self._fns["step"] = fn
+        return fn
+
+    def move_function(self, jit=True):
+        """One whole reach (``move.n_steps`` steps from t = 0) as one Function:
+        (s0, W..., V..., lam, sig2, target, Wk, hyper) -> (s, W..., V..., lam, sig2, diag)
+        with ``diag`` of shape (10 + n, n_steps). The step is called in an unrolled MX
+        graph, so generated code reuses its buffers instead of storing every intermediate
+        weight matrix; compiled (cached) unless ``jit=False``."""
+        key = ("move", jit)
+        if key not in self._fns:
+            step = self.step_function()
+            s, Ws, Vs, lam, sig2, Wk = self._symbols()
+            target, hyper = ca.MX.sym("target", 4), ca.MX.sym("hyper", len(HYPER))
+            state = [s, *Ws, *Vs, lam, sig2]
+            diags = []
+            for k in range(self.move.n_steps):
+                out = step(*state, k * self.move.dt, target, Wk, hyper)
+                state, d = list(out[:-1]), out[-1]
+                diags.append(d)
+            ins = [s, *Ws, *Vs, lam, sig2, target, Wk, hyper]
+            fn = ca.Function("controller_move", ins, [*state, ca.horzcat(*diags)])
+            self._fns[key] = compiled(fn) if jit else fn
+        return self._fns[key]
+
+    # -- numeric driver -------------------------------------------------------------------
+    def hyper(self, b_c=0.0, learn=True, gate=True):
+        """Run-time hyper-parameter vector in the order of :data:`HYPER`."""
+        cp = self.params
+        on = 1.0 if learn else 0.0
+        return np.array([on * cp.alpha_id, on * cp.alpha_fd, cp.tol_id, cp.ramp_id,
+                         cp.tol_fd, cp.ramp_fd, 1.0 if (gate and learn) else 0.0, b_c])
+
+    def run_move(self, start, goal, b_c=0.0, learn=True, gate=True, jit=True):
+        """Simulate one reach from rest at ``start`` to ``goal`` and apply the learning.
+
+        Updates the modules' weights, ``lam`` and ``sig2`` in place (when ``learn``) and
+        returns a dict of per-step arrays: ``t``, ``x``, ``xd``, ``xdd``, ``xdd_hat``,
+        ``u``, ``lam`` (each (n_steps, k)).
+        """
+        from .arm import Arm
+        arm = Arm(self.arm_params)
+        arm.check_reach(np.vstack([start, goal]))
+        s0 = np.r_[arm.ik(start), 0.0, 0.0]
+        Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
+        f = self.move_function(jit=jit)
+        args = [s0, *[m.id.W for m in self.modules], *[m.fd.W for m in self.modules],
+                self.lam, self.sig2, np.r_[start, goal], Wk, self.hyper(b_c, learn, gate)]
+        out = f(*args)
+        out = [np.asarray(o, dtype=float) for o in out]
+        diag = out[-1]
+        if not np.all(np.isfinite(diag)):
+            raise FloatingPointError(
+                f"controller diverged in a move to {list(goal)}: non-finite state "
+                f"(alpha_id={self.params.alpha_id}, alpha_fd={self.params.alpha_fd})")
+        if learn:
+            n = self.n
+            for i, m in enumerate(self.modules):
+                m.id.W = out[1 + i]
+                m.fd.W = out[1 + n + i]
+            self.lam, self.sig2 = out[1 + 2 * n].ravel(), out[2 + 2 * n].ravel()
+        d = diag.T
+        t = np.arange(self.move.n_steps) * self.move.dt
+        return {"t": t, "x": d[:, 0:2], "xd": d[:, 2:4], "xdd": d[:, 4:6],
+                "xdd_hat": d[:, 6:8], "u": d[:, 8:10], "lam": d[:, 10:]}
