@@ -118,6 +118,15 @@ def _fmt(v):
 
 
 def render_report(ctx, order):
+    """Markdown report: the thesis-versus-this-run table, then notes and figures per section.
+
+    Parameters
+    ----------
+    ctx : Context
+        The run context holding rows, notes and figures.
+    order : list of str
+        Section names in the order their headings appear.
+    """
     lines = ["# symmotor reproduction report", "",
              f"quick mode: {ctx.quick}; seed: {ctx.seed}", ""]
     lines += ["| section | quantity | thesis | this run |", "|---|---|---|---|"]

@@ -33,8 +33,13 @@ def make_integrator(name, dae, times, method="rk", substeps=5, rtol=1e-10, atol=
 
     Parameters
     ----------
+    name : str
+        Name of the returned ``casadi.Function``.
     dae : dict
         CasADi DAE dictionary (``x``, ``p``, ``t``, ``ode``).
+    times : array-like
+        Output grid; integration starts at ``times[0]`` and the state is returned at
+        ``times[1:]``.
     method : {"rk", "cvodes"}
         See the module docstring.
     substeps : int
@@ -79,8 +84,21 @@ def openloop_reaches(goals, arm_params: ArmParams | None = None,
     ----------
     goals : array-like, shape (n, 2)
         Target positions [m].
+    arm_params : ArmParams, optional
+        Arm, muscle stiffness and viscosity (7.1)-(7.2); the thesis's by default.
+    field : CurlField, optional
+        Force field at the hand, (6.1)/(7.8); none by default.
+    move : MoveParams, optional
+        Movement duration, simulated time and output interval (1.0 s, 1.2 s, 5 ms).
+    start : (float, float)
+        Home position [m], where every reach starts at rest (SPEC item 1).
     method, substeps
         Integrator back end, see :func:`make_integrator`.
+
+    Returns
+    -------
+    Reach
+        Joint and hand trajectories and the desired minimum-jerk paths.
     """
     p = arm_params or ArmParams()
     field = field or CurlField()
