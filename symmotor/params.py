@@ -192,3 +192,9 @@ class MoveParams:
     def times(self):
         """Sample times 0, dt, ..., sim_time (n_steps + 1 points)."""
         return np.linspace(0.0, self.sim_time, self.n_steps + 1)
+
+
+#: Domain D_fd of the forward dynamic models (x, y, xdot, ydot, u1, u2), section 7.4.1.
+FD_DOMAIN = ((-0.25, 0.10, -0.5, -0.5, -1.0, 0.0), (0.25, 0.60, 0.5, 0.5, 2.0, 3.0))
+#: Domain D_id of the inverse dynamic models (x, y, xdot, ydot, x_d, y_d), section 7.4.2.
+ID_DOMAIN = ((-0.25, 0.10, -0.5, -0.5, -0.20, 0.15), (0.25, 0.60, 0.5, 0.5, 0.20, 0.55))

@@ -1,0 +1,224 @@
+"""Sections ``inverse_dynamics`` (7.4.2) and ``task1`` ... ``task4`` (7.5, chapter 8)."""
+from __future__ import annotations
+
+import copy
+import time
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..controller import Controller, ControllerParams
+from ..plots import paths_figure, plt
+from ..report import section
+from ..tasks import TaskSpec, load_controller, new_module, train, validate
+from ..trajectory import targets
+
+THESIS = {
+    "inverse_dynamics": {"x": 3.02, "y": 1.81},
+    "task1": {"total": 4.56, "x": 3.68, "y": 2.70},
+    "task2": {"total": 6.36, "x": 5.07, "y": 2.81},
+    "task3": {"total": 7.60, "lambda": [0.55, 0.45],
+              "module1_context1": 15.9, "module2_context2": 7.87},
+    "task4": {"x": 5.15, "y": 2.92, "module1_context1": 5.28, "module2_context2": 6.71},
+}
+
+
+def _ik_model(ctx):
+    """The learned inverse kinematic net of section 7.3 (trained or loaded), or the exact
+    IK when the kinematics module is unavailable."""
+    try:
+        from ..kinematics import load_or_train
+    except ImportError:
+        ctx.note("Inverse kinematic model: exact IK (learned kinematic nets unavailable).")
+        return None
+    return load_or_train(ctx.out / "models", quick=ctx.quick)[1]
+
+
+def _sizes(ctx):
+    # Quick mode: 729-node forward nets and two sets of eight; full: thesis sizes.
+    return (3, 3) if ctx.quick else (4, 3)
+
+
+def _moves(ctx, full):
+    return 16 if ctx.quick else full
+
+
+def _record_every(ctx):
+    return 1 if ctx.quick else 4
+
+
+def _paths_fig(x, xd, title):
+    goals = np.asarray(xd)[:, -1, :]
+    fig = paths_figure(SimpleNamespace(x=np.asarray(x), xd=np.asarray(xd), targets=goals),
+                       title)
+    ax = fig.axes[0]
+    for k in range(len(goals)):  # the 4 mm tolerance band around each straight path
+        a, b = np.asarray(xd)[k, 0], goals[k]
+        d = (b - a) / max(np.linalg.norm(b - a), 1e-12)
+        n = np.array([-d[1], d[0]]) * 0.004
+        for s in (1, -1):
+            ax.plot([a[0] + s * n[0], b[0] + s * n[0]], [a[1] + s * n[1], b[1] + s * n[1]],
+                    ":", color="gray", lw=0.7)
+    return fig
+
+
+def _lambda_fig(history, title):
+    h = np.asarray(history)
+    fig, ax = plt.subplots(figsize=(6, 3))
+    for i in range(h.shape[1]):
+        ax.plot(np.arange(1, len(h) + 1) * 8, h[:, i], label=f"module {i + 1}")
+    ax.set_xlabel("moves")
+    ax.set_ylabel("responsibility")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend()
+    ax.set_title(title)
+    return fig
+
+
+@section("inverse_dynamics", title="Inverse dynamic model, preliminary (7.4.2, Fig. 7-12)",
+         order=40)
+def inverse_dynamics(ctx):
+    """Feedback-error learning of one 729-node inverse model, alpha_id = 0.1, plain
+    boundary layer of 4 mm, ~150 passes over the 8 targets (1200 reaches)."""
+    t0 = time.time()
+    ik = _ik_model(ctx)
+    fd_n, id_n = _sizes(ctx)
+    params = ControllerParams(alpha_id=0.1, alpha_fd=0.0, ramp_id=0.0)
+    ctrl = Controller([new_module(3, id_n)], ik=ik, params=params, strategy="fixed",
+                      lam=[1.0], sig2=[1.0])
+    spec = TaskSpec("inverse_dynamics", b_c=0.0, moves=_moves(ctx, 1200), seed=ctx.seed,
+                    record_every=_record_every(ctx))
+    hist = train(ctrl, spec, progress=ctx.progress)
+    val = validate(ctrl, b_c=0.0)
+    ctrl.modules[0].id.save(ctx.out / "models" / "id_preliminary.npz", alpha_id=0.1)
+    ctx.row("preliminary inverse model RMS x [mm]", THESIS["inverse_dynamics"]["x"],
+            val["rms_mm"]["x"])
+    ctx.row("preliminary inverse model RMS y [mm]", THESIS["inverse_dynamics"]["y"],
+            val["rms_mm"]["y"])
+    ctx.savefig(_paths_fig(val["x"], val["xd"], "Fig. 7-12: after preliminary ID training"),
+                "fig7-12_inverse_dynamics", "Fig. 7-12: hand paths with the 4 mm band "
+                "(dotted) after feedback-error training, learning frozen.")
+    ctx.note("RMS over the 8 targets with learning frozen after training; "
+             f"{'learned' if ik is not None else 'exact'} inverse kinematic model; the "
+             "arm integrated by RK4 with the inverse model in the loop at every stage.")
+    return {"rms_mm": {"x": val["rms_mm"]["x"], "y": val["rms_mm"]["y"]},
+            "moves": spec.n_sets * 8, "alpha_id": 0.1,
+            "training_rms_mm": [r[1] * 1e3 for r in hist["recorded"]],
+            "sim_s": hist["sim_s"], "wall_s": time.time() - t0}
+
+
+def _controller(ctx, modules, lam, sig2, strategy="softmax"):
+    return Controller(modules, ik=_ik_model(ctx), params=ControllerParams(),
+                      strategy=strategy, lam=lam, sig2=sig2)
+
+
+def _run_task(ctx, name, ctrl, b_c, moves, seed):
+    spec = TaskSpec(name, b_c=b_c, moves=_moves(ctx, moves), seed=seed,
+                    record_every=_record_every(ctx))
+    ckpt = ctx.out / "checkpoints" / f"{name}.npz"
+    t0 = time.time()
+    hist = train(ctrl, spec, checkpoint=ckpt, progress=ctx.progress)
+    return spec, hist, time.time() - t0
+
+
+def _single(ctx, name, b_c):
+    """Task 1 or 2 trained (or loaded from its finished checkpoint)."""
+    fd_n, id_n = _sizes(ctx)
+    ctrl = _controller(ctx, [new_module(fd_n, id_n)], [1.0], [1.0], strategy="fixed")
+    spec, hist, wall = _run_task(ctx, name, ctrl, b_c, 650, ctx.seed + (0 if b_c == 0 else 1))
+    return ctrl, spec, hist, wall
+
+
+def _task_result(ctx, name, spec, hist, wall, ctrl, validation):
+    last = hist["recorded"][-1]
+    res = {"moves": spec.n_sets * 8,
+           "rms_mm": {"total": 1e3 * last[1], "x": 1e3 * last[2], "y": 1e3 * last[3]},
+           "lambda_final": ctrl.lam.tolist(), "sigma2_final": ctrl.sig2.tolist(),
+           "lambda_history": hist["lambda_history"],
+           "validation_rms_mm": validation, "wall_s": wall, "sim_s": hist["sim_s"]}
+    p = hist["paths"]
+    ctx.savefig(_paths_fig(p["x"], p["xd"], f"{name}: last recorded set"),
+                f"{name}_paths", f"{name}: hand paths of the last recorded set of eight "
+                "with the 4 mm band.")
+    if ctrl.n > 1:
+        ctx.savefig(_lambda_fig(hist["lambda_history"], f"{name}: responsibilities"),
+                    f"{name}_lambda", f"{name}: responsibility after each set of eight.")
+    return res
+
+
+def _single_section(ctx, name, b_c, fig):
+    ctrl, spec, hist, wall = _single(ctx, name, b_c)
+    val = validate(ctrl, b_c=b_c)["rms_mm"]
+    res = _task_result(ctx, name, spec, hist, wall, ctrl, {"context": val})
+    for k in ("total", "x", "y"):
+        ctx.row(f"{name} RMS position error {k} [mm]", THESIS[name][k], res["rms_mm"][k])
+    ctx.row(f"{name} filtered variance sigma^2 [m^2/s^4]", 0.30 if b_c == 0 else 0.72,
+            float(ctrl.sig2[0]))
+    ctx.note(f"{name}: figure {fig} of the thesis; RMS of the last recorded set "
+             "(every fourth set of eight).")
+    return res
+
+
+@section("task1", title="Task 1: one module, unperturbed (Fig. 7-19)", order=50)
+def task1(ctx):
+    return _single_section(ctx, "task1", 0.0, "7-19")
+
+
+@section("task2", title="Task 2: one module, curl field 40 N s/m (Fig. 7-20)", order=51)
+def task2(ctx):
+    return _single_section(ctx, "task2", 40.0, "7-20")
+
+
+def _two_module(ctx, name, lam0, b_c, moves, second_from_task2):
+    c1, *_ = _single(ctx, "task1", 0.0)
+    if second_from_task2:
+        c2, *_ = _single(ctx, "task2", 40.0)
+        m2, s2 = copy.deepcopy(c2.modules[0]), float(c2.sig2[0])
+    else:
+        fd_n, id_n = _sizes(ctx)
+        m2, s2 = new_module(fd_n, id_n), 10.0
+    ctrl = _controller(ctx, [copy.deepcopy(c1.modules[0]), m2], lam0,
+                       [float(c1.sig2[0]), s2])
+    spec, hist, wall = _run_task(ctx, name, ctrl, b_c, moves, ctx.seed + 2)
+    val = {"module1_context1": validate(ctrl, 0.0, only=0)["rms_mm"]["total"],
+           "module2_context2": validate(ctrl, 40.0, only=1)["rms_mm"]["total"],
+           "blended_context": validate(ctrl, b_c)["rms_mm"]["total"]}
+    return _task_result(ctx, name, spec, hist, wall, ctrl, val)
+
+
+def _two_module_rows(ctx, name, res, thesis_key):
+    th = THESIS[thesis_key]
+    ctx.row(f"{name} RMS position error [mm]", th.get("total", "-"), res["rms_mm"]["total"])
+    ctx.row(f"{name} final responsibilities", th.get("lambda", "-"),
+            str([round(v, 3) for v in res["lambda_final"]]))
+    for k in ("module1_context1", "module2_context2"):
+        ctx.row(f"{name} validation {k} [mm]", th[k], res["validation_rms_mm"][k])
+
+
+@section("task3", title="Task 3: task-1 module + empty module in the curl field (Fig. 7-21-7-24)",
+         order=52)
+def task3(ctx):
+    res = _two_module(ctx, "task3", [0.9, 0.1], 40.0, 500, False)
+    _two_module_rows(ctx, "task3", res, "task3")
+    return res
+
+
+@section("task3_nudged", title="Task 3 rerun with lambda(0) = [.01, .99] (Fig. 8-3)", order=53)
+def task3_nudged(ctx):
+    res = _two_module(ctx, "task3_nudged", [0.01, 0.99], 40.0, 500, False)
+    _two_module_rows(ctx, "task3_nudged", res, "task3")
+    return res
+
+
+@section("task4", title="Task 4: modules of tasks 1 and 2 in the 20 N s/m field (Fig. 7-25, 7-26)",
+         order=54)
+def task4(ctx):
+    res = _two_module(ctx, "task4", [0.9, 0.1], 20.0, 200, True)
+    ctx.row("task4 RMS position error x [mm]", THESIS["task4"]["x"], res["rms_mm"]["x"])
+    ctx.row("task4 RMS position error y [mm]", THESIS["task4"]["y"], res["rms_mm"]["y"])
+    ctx.row("task4 final responsibilities", "-",
+            str([round(v, 3) for v in res["lambda_final"]]))
+    for k in ("module1_context1", "module2_context2"):
+        ctx.row(f"task4 validation {k} [mm]", THESIS["task4"][k],
+                res["validation_rms_mm"][k])
+    return res
