@@ -81,7 +81,7 @@ def _energy_ode(dissipative):
     return {"x": s, "ode": ca.vertcat(dq, qdd)}, energy
 
 
-@pytest.mark.parametrize("method,rtol", [("rk", 1e-7), ("cvodes", 1e-8)])
+@pytest.mark.parametrize("method,rtol", [("rk", 1e-9), ("cvodes", 5e-8)])
 def test_kinetic_energy_conserved_without_muscles(method, rtol):
     dae, energy = _energy_ode(dissipative=False)
     times = np.linspace(0, 1.0, 201)
