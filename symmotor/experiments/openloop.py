@@ -12,6 +12,8 @@ THESIS_RMS_CM = {"unperturbed": 2.0, "curl": 3.5}
 
 @section("openloop", title="Open-loop minimum-jerk reaches (Fig. 7-3 to 7-5)", order=10)
 def openloop(ctx):
+    """Open-loop reaches theta_d = IK(x_d(t)) to the 8 targets, with and without the curl
+    field (section 7.4.1); RMS hand error pooled over targets and samples."""
     tp = TargetParams()
     goals = targets(tp)
     out = {"rms_cm": {}, "rms_cm_xy": {}, "b_c": 40.0, "center_m": list(tp.center),

@@ -161,11 +161,13 @@ def _single_section(ctx, name, b_c, fig):
 
 @section("task1", title="Task 1: one module, unperturbed (Fig. 7-19)", order=50)
 def task1(ctx):
+    """Task 1: one empty module trained ~650 reaches without a field (7.5.1)."""
     return _single_section(ctx, "task1", 0.0, "7-19")
 
 
 @section("task2", title="Task 2: one module, curl field 40 N s/m (Fig. 7-20)", order=51)
 def task2(ctx):
+    """Task 2: one empty module trained ~650 reaches in the 40 N s/m curl field (7.5.1)."""
     return _single_section(ctx, "task2", 40.0, "7-20")
 
 
@@ -198,6 +200,7 @@ def _two_module_rows(ctx, name, res, thesis_key):
 @section("task3", title="Task 3: task-1 module + empty module in the curl field (Fig. 7-21-7-24)",
          order=52)
 def task3(ctx):
+    """Task 3: the task-1 module and an empty one, lambda(0) = [.9, .1], curl field (7.5.2)."""
     res = _two_module(ctx, "task3", [0.9, 0.1], 40.0, 500, False)
     _two_module_rows(ctx, "task3", res, "task3")
     return res
@@ -205,6 +208,7 @@ def task3(ctx):
 
 @section("task3_nudged", title="Task 3 rerun with lambda(0) = [.01, .99] (Fig. 8-3)", order=53)
 def task3_nudged(ctx):
+    """Task 3 rerun from lambda(0) = [.01, .99] (chapter 8)."""
     res = _two_module(ctx, "task3_nudged", [0.01, 0.99], 40.0, 500, False)
     _two_module_rows(ctx, "task3_nudged", res, "task3")
     return res
@@ -213,6 +217,7 @@ def task3_nudged(ctx):
 @section("task4", title="Task 4: modules of tasks 1 and 2 in the 20 N s/m field (Fig. 7-25, 7-26)",
          order=54)
 def task4(ctx):
+    """Task 4: modules of tasks 1 and 2 in the half-strength 20 N s/m field (7.5.3)."""
     res = _two_module(ctx, "task4", [0.9, 0.1], 20.0, 200, True)
     ctx.row("task4 RMS position error x [mm]", THESIS["task4"]["x"], res["rms_mm"]["x"])
     ctx.row("task4 RMS position error y [mm]", THESIS["task4"]["y"], res["rms_mm"]["y"])
