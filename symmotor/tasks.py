@@ -118,7 +118,7 @@ def train(ctrl: Controller, spec: TaskSpec, checkpoint=None, progress=None,
     -------
     dict
         ``recorded``: list of (set index, rms total, rms x, rms y) for recorded sets;
-        ``lambda_history``: lam after every set; ``sq_sum``/``count`` of the recorded
+        ``lambda_history``: mean lam over each set (Fig. 7-21); ``sq_sum``/``count`` of the recorded
         position error; ``sets_done``; ``sim_s``; ``paths`` of the last recorded set.
     """
     tp = target_params or TargetParams()
@@ -136,13 +136,14 @@ def train(ctrl: Controller, spec: TaskSpec, checkpoint=None, progress=None,
     it = progress(sets, len(sets), spec.name) if progress else sets
     for k in it:
         rec = (k + 1) % spec.record_every == 0
-        xs, xds = [], []
+        xs, xds, lams = [], [], []
         for j in order[8 * k: 8 * k + 8]:
             r = ctrl.run_move(tp.center, goals[j], b_c=spec.b_c)
+            lams.append(r["lam"].mean(axis=0))
             if rec:
                 xs.append(r["x"]), xds.append(r["xd"])
         hist["sim_s"] += 8 * ctrl.move.sim_time
-        hist["lambda_history"].append(ctrl.lam.tolist())
+        hist["lambda_history"].append(np.mean(lams, axis=0).tolist())
         if rec:
             tot, ax = rms_error(np.stack(xs), np.stack(xds))
             hist["recorded"].append([k, tot, float(ax[0]), float(ax[1])])

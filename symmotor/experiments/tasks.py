@@ -17,8 +17,9 @@ THESIS = {
     "inverse_dynamics": {"x": 3.02, "y": 1.81},
     "task1": {"total": 4.56, "x": 3.68, "y": 2.70},
     "task2": {"total": 6.36, "x": 5.07, "y": 2.81},
+    # Validation figures of task 3 are x / y [mm] (7.5.2); those of task 4 totals (7.5.3).
     "task3": {"total": 7.60, "lambda": [0.55, 0.45],
-              "module1_context1": 15.9, "module2_context2": 7.87},
+              "module1_context1": (15.9, 9.56), "module2_context2": (7.87, 5.08)},
     "task4": {"x": 5.15, "y": 2.92, "module1_context1": 5.28, "module2_context2": 6.71},
 }
 
@@ -137,12 +138,16 @@ def _task_result(ctx, name, spec, hist, wall, ctrl, validation):
            "lambda_history": hist["lambda_history"],
            "validation_rms_mm": validation, "wall_s": wall, "sim_s": hist["sim_s"]}
     p = hist["paths"]
-    ctx.savefig(_paths_fig(p["x"], p["xd"], f"{name}: last recorded set"),
-                f"{name}_paths", f"{name}: hand paths of the last recorded set of eight "
+    fig_no = {"task1": "7-19", "task2": "7-20"}.get(name, "")
+    ctx.savefig(_paths_fig(p["x"], p["xd"], f"{'Fig. ' + fig_no + ': ' if fig_no else ''}"
+                           f"{name}, last recorded set"),
+                f"fig{fig_no}_{name}_paths" if fig_no else f"{name}_paths", f"{name}: hand paths of the last recorded set of eight "
                 "with the 4 mm band.")
     if ctrl.n > 1:
-        ctx.savefig(_lambda_fig(hist["lambda_history"], f"{name}: responsibilities"),
-                    f"{name}_lambda", f"{name}: responsibility after each set of eight.")
+        fig_no = {"task3": "7-21", "task3_nudged": "8-3", "task4": "7-24"}[name]
+        ctx.savefig(_lambda_fig(hist["lambda_history"], f"Fig. {fig_no}: {name}, "
+                                "responsibilities"),
+                    f"fig{fig_no}_{name}_lambda", f"{name}: mean responsibility over each set of eight reaches.")
     return res
 
 
@@ -182,10 +187,21 @@ def _two_module(ctx, name, lam0, b_c, moves, second_from_task2):
     ctrl = _controller(ctx, [copy.deepcopy(c1.modules[0]), m2], lam0,
                        [float(c1.sig2[0]), s2])
     spec, hist, wall = _run_task(ctx, name, ctrl, b_c, moves, ctx.seed + 2)
-    val = {"module1_context1": validate(ctrl, 0.0, only=0)["rms_mm"]["total"],
-           "module2_context2": validate(ctrl, 40.0, only=1)["rms_mm"]["total"],
-           "blended_context": validate(ctrl, b_c)["rms_mm"]["total"]}
-    return _task_result(ctx, name, spec, hist, wall, ctrl, val)
+    figs = {"task3": ("7-22", "7-23"), "task4": ("7-25", "7-26")}.get(name)
+    val, val_xy = {}, {}
+    for key, i, field in (("module1_context1", 0, 0.0), ("module2_context2", 1, 40.0)):
+        v = validate(ctrl, field, only=i)
+        val[key], val_xy[key] = v["rms_mm"]["total"], v["rms_mm"]
+        if figs:
+            fig_no = figs[i]
+            ctx.savefig(_paths_fig(v["x"], v["xd"], f"Fig. {fig_no}: {name}, module {i + 1} "
+                                   f"alone in context {i + 1}"),
+                        f"fig{fig_no}_{name}_{key}", f"Fig. {fig_no}: validation of {name}, "
+                        f"module {i + 1} alone in context {i + 1}, learning frozen.")
+    val["blended_context"] = validate(ctrl, b_c)["rms_mm"]["total"]
+    res = _task_result(ctx, name, spec, hist, wall, ctrl, val)
+    res["validation_rms_mm_xy"] = val_xy
+    return res
 
 
 def _two_module_rows(ctx, name, res, thesis_key):
@@ -194,7 +210,12 @@ def _two_module_rows(ctx, name, res, thesis_key):
     ctx.row(f"{name} final responsibilities", th.get("lambda", "-"),
             str([round(v, 3) for v in res["lambda_final"]]))
     for k in ("module1_context1", "module2_context2"):
-        ctx.row(f"{name} validation {k} [mm]", th[k], res["validation_rms_mm"][k])
+        xy = res["validation_rms_mm_xy"][k]
+        if isinstance(th[k], tuple):
+            ctx.row(f"{name} validation {k} x / y [mm]", f"{th[k][0]} / {th[k][1]}",
+                    f"{xy['x']:.3g} / {xy['y']:.3g}")
+        else:
+            ctx.row(f"{name} validation {k} [mm]", th[k], xy["total"])
 
 
 @section("task3", title="Task 3: task-1 module + empty module in the curl field (Fig. 7-21-7-24)",
