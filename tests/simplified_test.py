@@ -99,6 +99,9 @@ def test_mirror_weights_keep_responsibility_at_one_half_for_every_state():
     X0 = S.equilibrium(v1=vs + d, v2=vs - d, x=0.9)
     t, X = S.simulate(X0, 10.0, n_out=101)
     assert np.abs(X[:, 2:] - X0[2:]).max() < 1e-12
+    d2 = np.array([0.5, 0.1, 0.4, -0.3])  # need not sum to zero
+    X2 = S.simulate(S.equilibrium(v1=vs + d2, v2=vs - d2, x=0.9, xdot=-0.5), 10.0)[1]
+    assert np.abs(X2[:, 2:] - X2[0, 2:]).max() < 1e-12
     for x in (-2.0, 0.4, 1.5):
         roots = sm.equilibrium_responsibility(vs + d, x)
         assert np.any(np.abs(roots - 0.5) < 1e-10)
