@@ -114,3 +114,30 @@ def test_thesis_eigenvalue_list_and_matching():
     assert sm.eigenvalue_mismatch(ev[::-1], ev) == 0
     with pytest.raises(ValueError, match="equally many"):
         sm.eigenvalue_mismatch(ev[:3], ev)
+
+
+def test_chapter8_sections_run(tmp_path):
+    import json
+
+    from symmotor.experiments import ideal_responsibility as ir
+    from symmotor.report import run_sections
+
+    _, text = run_sections(["simplified_system", "ideal_responsibility"], tmp_path,
+                           quick=True)
+    res = json.loads(text)
+    ss, idr = res["simplified_system"], res["ideal_responsibility"]
+    assert ss["sign_reading"] == "appendix" and ss["verdict"] == "inconclusive"
+    assert len(ss["equilibrium"]) == 12 and len(ss["eigenvalues"]) == 12
+    assert ss["max_abs_error_vs_C35"] < 1e-8
+    np.testing.assert_allclose(ss["lambda_final_from_perturbed"], [0.5, 0.5], atol=1e-5)
+    l1, l2 = idr["lambda"]
+    assert l1 + l2 == pytest.approx(1) and 0 < l1 < 0.5
+    assert idr["rms_acc_diff"] > 0 and idr["sigma1_sq_for_0_1"] > 0
+    # the ideal update inverts consistently
+    assert ir.ideal_update(idr["rms_acc_diff"], idr["sigma1_sq_for_0_1"])[0] == \
+        pytest.approx(0.1)
+    for name in ("fig8-1_hand_accel_x", "fig8-2_hand_accel_y",
+                 "fig8-4_equilibrium_responsibility", "fig8-5_responsibility_history"):
+        assert (tmp_path / "figures" / f"{name}.png").exists()
+    with pytest.raises(ValueError, match="lambda1 must lie in"):
+        ir.sigma_for(0.5, 0.7)

@@ -125,9 +125,9 @@ def test_eigen_report_other_block_and_bad_blocks():
 
 def test_arnoldi_agrees_with_dense():
     rng = np.random.default_rng(2)
-    n = 300
+    n = 150
     D = sps.diags(-np.linspace(0.1, 30.0, n))
-    A = (D + sps.random(n, n, density=0.01, random_state=3) * 0.05).tocsc()
+    A = (D + sps.random(n, n, density=0.02, random_state=3) * 0.05).tocsc()
     dense = st.eigen_report(A.toarray())
     for op in (A, sps.linalg.aslinearoperator(A)):
         arn = st.eigen_report(op, k=6, which="LR")
