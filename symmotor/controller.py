@@ -55,6 +55,9 @@ class ControllerParams:
     fd_error : {"blended", "own"}
         Forward-model learning signal: the blended error of (5.10)/(8.7) (default, SPEC
         item 8) or each module's own error.
+    id_rule : {"feedback", "distal"}
+        Inverse-model learning: feedback-error learning (7.7) (default, the thesis's
+        tasks) or the distal supervised teacher (7.6) through the forward models.
     substeps : int
         RK4 steps per 5 ms interval (1).
     gating : GatingParams
@@ -68,6 +71,7 @@ class ControllerParams:
     tol_fd: float = 0.2
     ramp_fd: float = 0.0
     fd_error: str = "blended"
+    id_rule: str = "feedback"
     substeps: int = 1
     gating: gating_mod.GatingParams = field(default_factory=gating_mod.GatingParams)
 
@@ -78,6 +82,8 @@ class ControllerParams:
                 raise ValueError(f"{name} must be >= 0, got {float(v)!r}")
         if self.fd_error not in ("blended", "own"):
             raise ValueError(f"fd_error must be 'blended' or 'own', got {self.fd_error!r}")
+        if self.id_rule not in ("feedback", "distal"):
+            raise ValueError(f"id_rule must be 'feedback' or 'distal', got {self.id_rule!r}")
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise ValueError(f"substeps must be an integer >= 1, got {self.substeps!r}")
 
@@ -148,58 +154,80 @@ class Controller:
             return arm_mod.ik(xd, self.arm_params)
         return self.ik.output(xd, Wk)
 
+    def _activations(self, kind, inp):
+        """One activation vector per module, computed once per distinct grid (modules of
+        one controller normally share their grids, so the networks cost one kron)."""
+        cache = {}
+        for m in self.modules:
+            grid = getattr(m, kind).grid
+            if grid not in cache:
+                cache[grid] = grid.activations(inp)
+        return [cache[getattr(m, kind).grid] for m in self.modules]
+
     def command(self, q, dq, xd, Ws, lam, Wk):
-        """Motor command (5.8) and its parts: returns ``u, u_k, x, xdot``."""
+        """Motor command (5.8): returns ``u, x, xdot, g_id`` (g_id: the inverse models'
+        activations, one per module)."""
         p = self.arm_params
         x = arm_mod.fk(q, p)
         xdot = ca.mtimes(arm_mod.jacobian(q, p), dq)
-        uk = self._ik_expr(xd, Wk)
-        u = uk
-        for i, m in enumerate(self.modules):
-            u = u + lam[i] * m.id.output(ca.vertcat(x, xdot, xd), Ws[i])
-        return u, uk, x, xdot
+        g_id = self._activations("id", ca.vertcat(x, xdot, xd))
+        u = self._ik_expr(xd, Wk)
+        for i in range(self.n):
+            u = u + lam[i] * ca.mtimes(Ws[i], g_id[i])
+        return u, x, xdot, g_id
 
     def arm_rhs(self, s, xd, Ws, lam, Wk, b_c):
-        """Arm state derivative under the motor command: (4.11) with the curl field."""
+        """Arm state derivative under the motor command, (4.11) with the curl field.
+
+        Returns ``(sdot, (u, x, xdot, g_id))``.
+        """
         p = self.arm_params
         q, dq = s[:2], s[2:]
-        u, _, _, xdot = self.command(q, dq, xd, Ws, lam, Wk)
+        cmd = self.command(q, dq, xd, Ws, lam, Wk)
+        u, xdot = cmd[0], cmd[2]
         force = b_c * ca.vertcat(-xdot[1], xdot[0])   # CurlField(b_c).matrix @ xdot
-        return ca.vertcat(dq, arm_mod.accel(q, dq, u, force, p)), u
+        return ca.vertcat(dq, arm_mod.accel(q, dq, u, force, p)), cmd
 
-    def learning_rates(self, s, xd, Ws, Vs, lam, sig2, Wk, hyper):
+    def learning_rates(self, s, xd, xdd_d, Ws, Vs, lam, sig2, Wk, hyper):
         """Continuous-time rates of every learned quantity at one instant.
 
-        Returns ``(dW, dV, dlam, dsig2, diag)``: the feedback-error rule (7.7, 8.4), the
-        gated forward rule (5.10, 8.7), the gating strategy's rates (5.4-5.6), all as
-        per-second rates whose Euler step over ``dt`` is the thesis's 5 ms update, and a
-        diagnostics vector ``[x, x_d, xdd, xdd_hat, u]``.
+        Returns ``(dW, dV, dlam, dsig2, diag)`` where ``dW[i] = (c, g)`` and
+        ``dV[i] = (c, g)`` are rank-one rates ``c g^T`` (kept factored so that a step can
+        apply them with one fused multiply-add): the inverse-model rule (feedback error
+        (7.7, 8.4), or the distal teacher (7.6) by reverse AD through the forward models
+        when ``params.id_rule == "distal"``), the gated forward rule (5.10, 8.7) and the
+        gating strategy's rates (5.4-5.6), all as per-second rates whose Euler step over
+        ``dt`` is the thesis's 5 ms update, and diagnostics ``[x, x_d, xdd, xdd_hat, u]``.
+        ``xdd_d`` is the desired hand acceleration (used by the distal teacher only).
         """
         cp, p, dt = self.params, self.arm_params, self.move.dt
         h = dict(zip(HYPER, ca.vertsplit(hyper)))
         q, dq = s[:2], s[2:]
-        sdot, u = self.arm_rhs(s, xd, Ws, lam, Wk, h["b_c"])
-        x = arm_mod.fk(q, p)
-        xdot = ca.mtimes(arm_mod.jacobian(q, p), dq)
+        sdot, (u, x, xdot, g_id) = self.arm_rhs(s, xd, Ws, lam, Wk, h["b_c"])
         xdd = arm_mod.hand_accel(q, dq, sdot[2:], p)
         fd_in = ca.vertcat(x, xdot, u)
-        est = [m.fd.output(fd_in, Vs[i]) for i, m in enumerate(self.modules)]
+        g_fd = self._activations("fd", fd_in)
+        est = [ca.mtimes(Vs[i], g_fd[i]) for i in range(self.n)]
         blended = sum(lam[i] * est[i] for i in range(self.n))
         sq_err = ca.vertcat(*[ca.sumsqr(xdd - e) for e in est])
         dlam, dsig2 = self.strategy.rates(lam, sig2, sq_err, cp.gating)
         pos_err = ca.norm_2(xd - x)
-        u_tilde = self._ik_expr(xd, Wk) - self._ik_expr(x, Wk)
-        id_in = ca.vertcat(x, xdot, xd)
+        if cp.id_rule == "feedback":
+            u_err = self._ik_expr(xd, Wk) - self._ik_expr(x, Wk)
+        else:  # (dxdd_hat/du)^T (xdd_d - xdd): one reverse sweep per forward model
+            u_err = 0
+            for i, m in enumerate(self.modules):
+                adj = m.fd.activation_function.reverse(1)(fd_in, g_fd[i],
+                                                          ca.mtimes(Vs[i].T, xdd_d - xdd))
+                u_err = u_err + lam[i] * adj[4:6]
         dW, dV = [], []
-        for i, m in enumerate(self.modules):
+        for i in range(self.n):
             li = ca.fmax(lam[i], 1e-12)
             r_id = step_size(pos_err, h["alpha_id"], h["tol_id"] / li, h["ramp_id"])
-            dW.append(online_update(0 * Ws[i], m.id.grid.activations(id_in), u_tilde,
-                                    lam[i] * r_id / dt))
+            dW.append((lam[i] * r_id / dt * u_err, g_id[i]))
             e = xdd - (blended if cp.fd_error == "blended" else est[i])
             r_fd = step_size(ca.norm_2(e), h["alpha_fd"], h["tol_fd"] / li, h["ramp_fd"])
-            dV.append(online_update(0 * Vs[i], m.fd.grid.activations(fd_in), e,
-                                    lam[i] * r_fd / dt))
+            dV.append((lam[i] * r_fd / dt * e, g_fd[i]))
         diag = ca.vertcat(x, xd, xdd, blended, u)
         return dW, dV, h["gate_on"] * dlam, dsig2, diag
 
@@ -223,11 +251,12 @@ class Controller:
         t, target, hyper = ca.MX.sym("t"), ca.MX.sym("target", 4), ca.MX.sym("hyper", len(HYPER))
         x0, xf = target[:2], target[2:]
         xd_of = lambda tt: min_jerk_expr(tt, x0, xf, mv.duration)[0]  # noqa: E731
-        dW, dV, dlam, dsig2, diag = self.learning_rates(s, xd_of(t), Ws, Vs, lam, sig2, Wk,
-                                                        hyper)
+        xdd_d = min_jerk_expr(t, x0, xf, mv.duration)[2]
+        dW, dV, dlam, dsig2, diag = self.learning_rates(s, xd_of(t), xdd_d, Ws, Vs, lam,
+                                                        sig2, Wk, hyper)
         dt = mv.dt
-        Ws2 = [W + dt * d for W, d in zip(Ws, dW)]
-        Vs2 = [V + dt * d for V, d in zip(Vs, dV)]
+        Ws2 = [online_update(W, g, c, dt) for W, (c, g) in zip(Ws, dW)]
+        Vs2 = [online_update(V, g, c, dt) for V, (c, g) in zip(Vs, dV)]
         lam2 = lam + dt * dlam
         sig2_2 = sig2 + dt * dsig2
         # RK4 for the arm with the updated weights and responsibilities.

@@ -78,7 +78,7 @@ class StateLayout:
 
 
 def coupled_function(ctrl: Controller, frozen=()):
-    """The coupled system ``Xdot = F(X, x_d, Wk, hyper)`` of (8.1)-(8.9) as a Function.
+    """The coupled system ``Xdot = F(X, x_d, xdd_d, Wk, hyper)`` of (8.1)-(8.9) as a Function.
 
     Parameters
     ----------
@@ -93,7 +93,8 @@ def coupled_function(ctrl: Controller, frozen=()):
     Returns
     -------
     F : casadi.Function
-        ``(X, xd, Wk, hyper) -> Xdot``; ``hyper`` in the order of
+        ``(X, xd, xdd_d, Wk, hyper) -> Xdot`` (``xdd_d``, the desired hand acceleration,
+        matters for the distal teacher only); ``hyper`` in the order of
         :data:`symmotor.controller.HYPER`.
     layout : StateLayout
     """
@@ -103,17 +104,18 @@ def coupled_function(ctrl: Controller, frozen=()):
     if unknown:
         raise ValueError(f"unknown block(s) {sorted(unknown)}; blocks: {list(blocks)}")
     X = ca.MX.sym("X", layout.size)
-    xd, hyper = ca.MX.sym("xd", 2), ca.MX.sym("hyper", len(HYPER))
+    xd, xdd_d = ca.MX.sym("xd", 2), ca.MX.sym("xdd_d", 2)
+    hyper = ca.MX.sym("hyper", len(HYPER))
     Wk = ca.MX.sym("Wk", *(ctrl.ik.W.shape if ctrl.ik is not None else (0, 0)))
     s, Ws, Vs, lam, sig2 = layout.unpack(X, ctrl)
-    dW, dV, dlam, dsig2, _ = ctrl.learning_rates(s, xd, Ws, Vs, lam, sig2, Wk, hyper)
+    dW, dV, dlam, dsig2, _ = ctrl.learning_rates(s, xd, xdd_d, Ws, Vs, lam, sig2, Wk, hyper)
     sdot, _ = ctrl.arm_rhs(s, xd, Ws, lam, Wk, hyper[HYPER.index("b_c")])
     parts = {"arm": sdot, "lambda": dlam, "sigma2": dsig2}
     for i in range(ctrl.n):
-        parts[f"w{i + 1}"] = ca.vec(dW[i])
-        parts[f"v{i + 1}"] = ca.vec(dV[i])
+        parts[f"w{i + 1}"] = ca.vec(ca.mtimes(dW[i][0], dW[i][1].T))
+        parts[f"v{i + 1}"] = ca.vec(ca.mtimes(dV[i][0], dV[i][1].T))
     Xdot = ca.vertcat(*[0 * parts[name] if name in frozen else parts[name]
                         for name in blocks])
-    F = ca.Function("coupled", [X, xd, Wk, hyper], [Xdot], ["X", "xd", "Wk", "hyper"],
-                    ["Xdot"])
+    F = ca.Function("coupled", [X, xd, xdd_d, Wk, hyper], [Xdot],
+                    ["X", "xd", "xdd_d", "Wk", "hyper"], ["Xdot"])
     return F, layout

@@ -38,7 +38,7 @@ def test_euler_step_of_coupled_rates_is_the_controller_update():
     start, goal, t = np.array([0.0, 0.35]), np.array([0.0, 0.55]), 0.1
     from symmotor.trajectory import min_jerk
     xd = min_jerk([t], start, goal, c.move.duration)[0][0]
-    Xdot = np.asarray(F(X, xd, np.zeros((0, 0)), c.hyper(40.0))).ravel()
+    Xdot = np.asarray(F(X, xd, [0, 0], np.zeros((0, 0)), c.hyper(40.0))).ravel()
     out = c.step_function()(s0, *[m.id.W for m in c.modules], *[m.fd.W for m in c.modules],
                             c.lam, c.sig2, t, np.r_[start, goal], np.zeros((0, 0)),
                             c.hyper(40.0))
@@ -56,7 +56,7 @@ def test_frozen_blocks_have_zero_rate_and_unknown_block_rejected():
     c = make()
     F, lay = coupled_function(c, frozen=("w1", "w2", "v1", "v2"))
     X = lay.pack(c, [0.3, 1.5, 0.1, -0.2])
-    Xdot = np.asarray(F(X, [0.0, 0.5], np.zeros((0, 0)), c.hyper(0.0))).ravel()
+    Xdot = np.asarray(F(X, [0.0, 0.5], [0, 0], np.zeros((0, 0)), c.hyper(0.0))).ravel()
     for name in ("w1", "w2", "v1", "v2"):
         assert not Xdot[lay.blocks[name]].any()
     assert Xdot[lay.blocks["arm"]].any()
@@ -72,6 +72,6 @@ def test_coupled_jacobian_matches_finite_differences():
     c.params = replace(c.params, tol_id=0.0, tol_fd=0.0, ramp_id=0.0)
     F, lay = coupled_function(c)
     X = ca.MX.sym("X", lay.size)
-    G = ca.Function("G", [X], [F(X, ca.DM([0.05, 0.5]), ca.DM.zeros(0, 0),
+    G = ca.Function("G", [X], [F(X, ca.DM([0.05, 0.5]), ca.DM([0.1, -0.2]), ca.DM.zeros(0, 0),
                                    ca.DM(c.hyper(40.0)))])
     check_derivatives(G, [lay.pack(c, [0.3, 1.5, 0.1, -0.2])], rtol=1e-5, atol=1e-6)
