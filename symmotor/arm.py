@@ -74,9 +74,14 @@ def muscle_torque(q, dq, q_eq, p: ArmParams):
     return ca.mtimes(K, q_eq - q) - ca.mtimes(B, dq)
 
 
-def curl_force(xdot, field: CurlField):
-    """Curl-field force on the hand, (6.1)/(7.8), SPEC item 2."""
-    return ca.mtimes(ca.DM(field.matrix), xdot)
+def curl_force(xdot, field):
+    """Curl-field force on the hand ``b_c [[0, -1], [1, 0]] xdot``, (6.1)/(7.8), SPEC item 2.
+
+    ``field`` is a :class:`CurlField` or the signed strength ``b_c`` itself (a number or a
+    CasADi symbol, so one compiled function serves every field strength).
+    """
+    b_c = field.b_c if isinstance(field, CurlField) else field
+    return b_c * ca.vertcat(-xdot[1], xdot[0])
 
 
 def _solve2(H, b):

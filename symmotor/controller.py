@@ -185,7 +185,7 @@ class Controller:
         q, dq = s[:2], s[2:]
         cmd = self.command(q, dq, xd, Ws, lam, Wk)
         u, xdot = cmd[0], cmd[2]
-        force = b_c * ca.vertcat(-xdot[1], xdot[0])   # CurlField(b_c).matrix @ xdot
+        force = arm_mod.curl_force(xdot, b_c)
         return ca.vertcat(dq, arm_mod.accel(q, dq, u, force, p)), cmd
 
     def learning_rates(self, s, xd, xdd_d, Ws, Vs, lam, sig2, Wk, hyper):

@@ -850,7 +850,7 @@ def _arm_model(p: ArmParams):
     """CasADi functions of the EP-controlled arm (4.11) with a curl field of gain b."""
     q, dq, qe, b = ca.SX.sym("q", 2), ca.SX.sym("dq", 2), ca.SX.sym("q_eq", 2), ca.SX.sym("b")
     s = ca.vertcat(q, dq)
-    force = b * arm_mod.curl_force(ca.mtimes(arm_mod.jacobian(q, p), dq), CurlField(1.0))
+    force = arm_mod.curl_force(ca.mtimes(arm_mod.jacobian(q, p), dq), b)
     ode = ca.vertcat(dq, arm_mod.accel(q, dq, qe, force, p))
     y = arm_mod.fk(q, p)
     lin = ca.Function("arm_lin", [q, dq, qe, b],
