@@ -32,7 +32,7 @@ import scipy.sparse as sps
 import scipy.sparse.linalg as spla
 
 from . import arm as arm_mod
-from .params import ArmParams, CurlField, check_finite, check_spd
+from .params import ArmParams, check_finite, check_spd
 from .simulate import make_integrator
 
 __all__ = ["jacobian", "jvp", "find_equilibrium", "EquilibriumError", "EigenCluster",
