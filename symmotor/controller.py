@@ -32,7 +32,8 @@ from .trajectory import min_jerk_expr
 __all__ = ["ControllerParams", "Module", "Controller", "HYPER"]
 
 #: Order of the run-time hyper-parameter vector passed into the compiled step.
-HYPER = ("alpha_id", "alpha_fd", "tol_id", "ramp_id", "tol_fd", "ramp_fd", "gate_on", "b_c")
+HYPER = ("alpha_id", "alpha_fd", "tol_id", "ramp_id", "tol_fd", "ramp_fd", "gate_on", "b_c",
+         "cue")
 
 
 @dataclass(frozen=True)
@@ -121,10 +122,12 @@ class Controller:
         Move timing (1 s minimum-jerk, 1.2 s simulated, 5 ms steps).
     lam, sig2 : array-like
         Initial responsibilities (sum 1, positive) and variances (positive).
+    z : array-like, optional
+        Initial state of the gating strategy (its ``initial_state`` by default).
     """
 
     def __init__(self, modules, ik=None, params=None, strategy="softmax", arm_params=None,
-                 move=None, lam=None, sig2=None):
+                 move=None, lam=None, sig2=None, z=None):
         if not modules:
             raise ValueError("a controller needs at least one module")
         self.modules = list(modules)
@@ -141,6 +144,11 @@ class Controller:
                              f"got {self.lam.tolist()}")
         if self.sig2.shape != (n,) or np.any(self.sig2 <= 0):
             raise ValueError(f"sig2 must be {n} numbers > 0, got {self.sig2.tolist()}")
+        nz = self.strategy.n_state(n)
+        self.z = self.strategy.initial_state(n) if z is None else check_finite("z", z).copy()
+        if self.z.shape != (nz,):
+            raise ValueError(f"z must have {nz} entries for strategy "
+                             f"{self.strategy.name!r}, got shape {self.z.shape}")
         self._fns = {}
 
     @property
@@ -188,16 +196,17 @@ class Controller:
         force = arm_mod.curl_force(xdot, b_c)
         return ca.vertcat(dq, arm_mod.accel(q, dq, u, force, p)), cmd
 
-    def learning_rates(self, s, xd, xdd_d, Ws, Vs, lam, sig2, Wk, hyper):
+    def learning_rates(self, s, xd, xdd_d, Ws, Vs, lam, sig2, z, Wk, hyper):
         """Continuous-time rates of every learned quantity at one instant.
 
-        Returns ``(dW, dV, dlam, dsig2, diag)`` where ``dW[i] = (c, g)`` and
+        Returns ``(dW, dV, dlam, dsig2, dz, diag)`` where ``dW[i] = (c, g)`` and
         ``dV[i] = (c, g)`` are rank-one rates ``c g^T`` (kept factored so that a step can
         apply them with one fused multiply-add): the inverse-model rule (feedback error
         (7.7, 8.4), or the distal teacher (7.6) by reverse AD through the forward models
         when ``params.id_rule == "distal"``), the gated forward rule (5.10, 8.7) and the
-        gating strategy's rates (5.4-5.6), all as per-second rates whose Euler step over
-        ``dt`` is the thesis's 5 ms update, and diagnostics ``[x, x_d, xdd, xdd_hat, u]``.
+        gating strategy's rates (5.4-5.6; ``z`` is its own state), all as per-second rates whose Euler step over
+        ``dt`` is the thesis's 5 ms update, and diagnostics ``[x, x_d, xdd, xdd_hat, u, sq_err]``
+        (``sq_err``: each module's squared prediction error).
         ``xdd_d`` is the desired hand acceleration (used by the distal teacher only).
         """
         cp, p, dt = self.params, self.arm_params, self.move.dt
@@ -210,7 +219,9 @@ class Controller:
         est = [ca.mtimes(Vs[i], g_fd[i]) for i in range(self.n)]
         blended = sum(lam[i] * est[i] for i in range(self.n))
         sq_err = ca.vertcat(*[ca.sumsqr(xdd - e) for e in est])
-        dlam, dsig2 = self.strategy.rates(lam, sig2, sq_err, cp.gating)
+        dlam, dsig2, dz = self.strategy.rates(lam, sig2, sq_err, z, h["cue"], cp.gating)
+        gain = self.strategy.learning_gain(lam, z, cp.gating)
+        fd_error = self.strategy.fd_error or cp.fd_error
         pos_err = ca.norm_2(xd - x)
         if cp.id_rule == "feedback":
             u_err = self._ik_expr(xd, Wk) - self._ik_expr(x, Wk)
@@ -222,14 +233,14 @@ class Controller:
                 u_err = u_err + lam[i] * adj[4:6]
         dW, dV = [], []
         for i in range(self.n):
-            li = ca.fmax(lam[i], 1e-12)
+            li = ca.fmax(gain[i], 1e-12)
             r_id = step_size(pos_err, h["alpha_id"], h["tol_id"] / li, h["ramp_id"])
-            dW.append((lam[i] * r_id / dt * u_err, g_id[i]))
-            e = xdd - (blended if cp.fd_error == "blended" else est[i])
+            dW.append((gain[i] * r_id / dt * u_err, g_id[i]))
+            e = xdd - (blended if fd_error == "blended" else est[i])
             r_fd = step_size(ca.norm_2(e), h["alpha_fd"], h["tol_fd"] / li, h["ramp_fd"])
-            dV.append((lam[i] * r_fd / dt * e, g_fd[i]))
+            dV.append((gain[i] * r_fd / dt * e, g_fd[i]))
         diag = ca.vertcat(x, xd, xdd, blended, u)
-        return dW, dV, h["gate_on"] * dlam, dsig2, diag
+        return dW, dV, h["gate_on"] * dlam, dsig2, h["gate_on"] * dz, ca.vertcat(diag, sq_err)
 
     # -- compiled functions ---------------------------------------------------------------
     def _symbols(self, kind=ca.MX):
@@ -237,27 +248,34 @@ class Controller:
         Ws = [kind.sym(f"W{i}", *m.id.W.shape) for i, m in enumerate(self.modules)]
         Vs = [kind.sym(f"V{i}", *m.fd.W.shape) for i, m in enumerate(self.modules)]
         lam, sig2 = kind.sym("lam", self.n), kind.sym("sig2", self.n)
+        z = kind.sym("z", self.strategy.n_state(self.n))
         Wk = kind.sym("Wk", *(self.ik.W.shape if self.ik is not None else (0, 0)))
-        return s, Ws, Vs, lam, sig2, Wk
+        return s, Ws, Vs, lam, sig2, z, Wk
 
     def step_function(self):
         """``casadi.Function`` of one 5 ms step:
-        (s, W..., V..., lam, sig2, t, target, Wk, hyper) -> (s', W'..., V'..., lam', sig2',
-        diag)."""
+        (s, W..., V..., lam, sig2, z, t, target, Wk, hyper) -> (s', W'..., V'..., lam',
+        sig2', z', diag)."""
         if "step" in self._fns:
             return self._fns["step"]
         mv, cp = self.move, self.params
-        s, Ws, Vs, lam, sig2, Wk = self._symbols()
+        s, Ws, Vs, lam, sig2, z, Wk = self._symbols()
         t, target, hyper = ca.MX.sym("t"), ca.MX.sym("target", 4), ca.MX.sym("hyper", len(HYPER))
         x0, xf = target[:2], target[2:]
         xd_of = lambda tt: min_jerk_expr(tt, x0, xf, mv.duration)[0]  # noqa: E731
         xdd_d = min_jerk_expr(t, x0, xf, mv.duration)[2]
-        dW, dV, dlam, dsig2, diag = self.learning_rates(s, xd_of(t), xdd_d, Ws, Vs, lam,
-                                                        sig2, Wk, hyper)
+        dW, dV, dlam, dsig2, dz, diag = self.learning_rates(s, xd_of(t), xdd_d, Ws, Vs, lam,
+                                                            sig2, z, Wk, hyper)
         dt = mv.dt
         Ws2 = [online_update(W, g, c, dt) for W, (c, g) in zip(Ws, dW)]
         Vs2 = [online_update(V, g, c, dt) for V, (c, g) in zip(Vs, dV)]
-        lam2 = lam + dt * dlam
+        # The strategy's own 5 ms update of lambda and z (an Euler step of the rates
+        # unless it needs a simplex-preserving form); sigma^2 by Euler as in (5.6).
+        sq_err = diag[10:]
+        lam_s, _, z_s = self.strategy.step(lam, sig2, sq_err, z, hyper[HYPER.index("cue")],
+                                           cp.gating, dt)
+        on = hyper[HYPER.index("gate_on")]
+        lam2, z2 = lam + on * (lam_s - lam), z + on * (z_s - z)
         sig2_2 = sig2 + dt * dsig2
         # RK4 for the arm with the updated weights and responsibilities.
         b_c = hyper[HYPER.index("b_c")]
@@ -271,50 +289,65 @@ class Controller:
             k3 = f(sk + h / 2 * k2, tk + h / 2)
             k4 = f(sk + h * k3, tk + h)
             sk = sk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        ins = [s, *Ws, *Vs, lam, sig2, t, target, Wk, hyper]
-        outs = [sk, *Ws2, *Vs2, lam2, sig2_2, ca.vertcat(diag, lam)]
+        ins = [s, *Ws, *Vs, lam, sig2, z, t, target, Wk, hyper]
+        outs = [sk, *Ws2, *Vs2, lam2, sig2_2, z2, ca.vertcat(diag[:10], lam)]
         names_in = ["s", *[f"W{i}" for i in range(self.n)], *[f"V{i}" for i in range(self.n)],
-                    "lam", "sig2", "t", "target", "Wk", "hyper"]
-        names_out = [n + "_next" for n in names_in[:3 + 2 * self.n]] + ["diag"]
+                    "lam", "sig2", "z", "t", "target", "Wk", "hyper"]
+        names_out = [n + "_next" for n in names_in[:4 + 2 * self.n]] + ["diag"]
         fn = ca.Function("controller_step", ins, outs, names_in, names_out)
         self._fns["step"] = fn
         return fn
 
     def move_function(self, jit=True):
         """One whole reach (``move.n_steps`` steps from t = 0) as one Function:
-        (s0, W..., V..., lam, sig2, target, Wk, hyper) -> (s, W..., V..., lam, sig2, diag)
+        (s0, W..., V..., lam, sig2, z, target, Wk, hyper) -> (s, W..., V..., lam, sig2, z,
+        diag)
         with ``diag`` of shape (10 + n, n_steps). The step is called in an unrolled MX
         graph, so generated code reuses its buffers instead of storing every intermediate
         weight matrix; compiled (cached) unless ``jit=False``."""
         key = ("move", jit)
         if key not in self._fns:
             step = self.step_function()
-            s, Ws, Vs, lam, sig2, Wk = self._symbols()
+            s, Ws, Vs, lam, sig2, z, Wk = self._symbols()
             target, hyper = ca.MX.sym("target", 4), ca.MX.sym("hyper", len(HYPER))
-            state = [s, *Ws, *Vs, lam, sig2]
+            state = [s, *Ws, *Vs, lam, sig2, z]
             diags = []
             for k in range(self.move.n_steps):
                 out = step(*state, k * self.move.dt, target, Wk, hyper)
                 state, d = list(out[:-1]), out[-1]
                 diags.append(d)
-            ins = [s, *Ws, *Vs, lam, sig2, target, Wk, hyper]
+            ins = [s, *Ws, *Vs, lam, sig2, z, target, Wk, hyper]
             fn = ca.Function("controller_move", ins, [*state, ca.horzcat(*diags)])
             self._fns[key] = compiled(fn) if jit else fn
         return self._fns[key]
 
     # -- numeric driver -------------------------------------------------------------------
-    def hyper(self, b_c=0.0, learn=True, gate=True):
-        """Run-time hyper-parameter vector in the order of :data:`HYPER`."""
+    def hyper(self, b_c=0.0, learn=True, gate=None, cue=0.0):
+        """Run-time hyper-parameter vector in the order of :data:`HYPER`.
+
+        Parameters
+        ----------
+        b_c : float
+            Curl-field strength of the context.
+        learn : bool
+            Weight learning on.
+        gate : bool, optional
+            Responsibility dynamics on (default: same as ``learn``).
+        cue : float
+            Context cue for cued gating strategies (0: no cue).
+        """
         cp = self.params
         on = 1.0 if learn else 0.0
+        gate = learn if gate is None else gate
         return np.array([on * cp.alpha_id, on * cp.alpha_fd, cp.tol_id, cp.ramp_id,
-                         cp.tol_fd, cp.ramp_fd, 1.0 if (gate and learn) else 0.0, b_c])
+                         cp.tol_fd, cp.ramp_fd, 1.0 if gate else 0.0, b_c, cue])
 
-    def run_move(self, start, goal, b_c=0.0, learn=True, gate=True, jit=True):
+    def run_move(self, start, goal, b_c=0.0, learn=True, gate=None, cue=0.0, jit=True):
         """Simulate one reach from rest at ``start`` to ``goal`` and apply the learning.
 
-        Updates the modules' weights, ``lam`` and ``sig2`` in place (when ``learn``) and
-        returns a dict of per-step arrays: ``t``, ``x``, ``xd``, ``xdd``, ``xdd_hat``,
+        ``learn`` switches weight learning, ``gate`` the responsibility dynamics (default:
+        as ``learn``), ``cue`` is the context cue. Updates the modules' weights, ``lam``,
+        ``sig2`` and ``z`` in place (those that evolve) and returns a dict of per-step arrays: ``t``, ``x``, ``xd``, ``xdd``, ``xdd_hat``,
         ``u``, ``lam`` (each (n_steps, k)).
         """
         from .arm import Arm
@@ -324,7 +357,8 @@ class Controller:
         Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
         f = self.move_function(jit=jit)
         args = [s0, *[m.id.W for m in self.modules], *[m.fd.W for m in self.modules],
-                self.lam, self.sig2, np.r_[start, goal], Wk, self.hyper(b_c, learn, gate)]
+                self.lam, self.sig2, self.z, np.r_[start, goal], Wk,
+                self.hyper(b_c, learn, gate, cue)]
         out = f(*args)
         out = [np.asarray(o, dtype=float) for o in out]
         diag = out[-1]
@@ -332,12 +366,14 @@ class Controller:
             raise FloatingPointError(
                 f"controller diverged in a move to {list(goal)}: non-finite state "
                 f"(alpha_id={self.params.alpha_id}, alpha_fd={self.params.alpha_fd})")
+        n = self.n
         if learn:
-            n = self.n
             for i, m in enumerate(self.modules):
                 m.id.W = out[1 + i]
                 m.fd.W = out[1 + n + i]
+        if learn or gate:
             self.lam, self.sig2 = out[1 + 2 * n].ravel(), out[2 + 2 * n].ravel()
+            self.z = out[3 + 2 * n].ravel()
         d = diag.T
         t = np.arange(self.move.n_steps) * self.move.dt
         return {"t": t, "x": d[:, 0:2], "xd": d[:, 2:4], "xdd": d[:, 4:6],

@@ -1,7 +1,8 @@
 """The coupled state equations of chapter 8 (8.1)-(8.9) for N modules, one CasADi Function.
 
 The state is packed with a named :class:`StateLayout`
-``[arm (theta, theta-dot) | w_1..w_N | v_1..v_N | lambda_1..lambda_N | sigma2_1..sigma2_N]``
+``[arm (theta, theta-dot) | w_1..w_N | v_1..v_N | lambda_1..lambda_N | sigma2_1..sigma2_N
+| z]`` (``z``: the gating strategy's own state, empty for the thesis's soft-max)
 (inverse-model weights ``w_i``, forward-model weights ``v_i``, each ``vec(W)`` in
 column-major order). The right-hand side is assembled from
 :meth:`symmotor.controller.Controller.learning_rates` and ``arm_rhs``, the same expressions
@@ -31,21 +32,25 @@ class StateLayout:
         Number of modules N.
     id_size, fd_size : int
         Number of weights of one inverse / forward model (2 x nodes).
+    z_size : int
+        Size of the gating strategy's own state.
     """
 
     n_modules: int
     id_size: int
     fd_size: int
+    z_size: int = 0
 
     @classmethod
     def of(cls, ctrl: Controller):
         """The layout of a controller's coupled state."""
-        return cls(ctrl.n, ctrl.modules[0].id.W.size, ctrl.modules[0].fd.W.size)
+        return cls(ctrl.n, ctrl.modules[0].id.W.size, ctrl.modules[0].fd.W.size,
+                   ctrl.strategy.n_state(ctrl.n))
 
     @property
     def blocks(self):
         """Ordered dict of block name -> slice: ``arm``, ``w1``.., ``v1``.., ``lambda``,
-        ``sigma2``."""
+        ``sigma2``, ``z``."""
         out, k = {"arm": slice(0, 4)}, 4
         for kind, size in (("w", self.id_size), ("v", self.fd_size)):
             for i in range(self.n_modules):
@@ -53,28 +58,29 @@ class StateLayout:
                 k += size
         out["lambda"] = slice(k, k + self.n_modules)
         out["sigma2"] = slice(k + self.n_modules, k + 2 * self.n_modules)
+        out["z"] = slice(k + 2 * self.n_modules, k + 2 * self.n_modules + self.z_size)
         return out
 
     @property
     def size(self):
         """Dimension of the packed state."""
-        return 4 + self.n_modules * (self.id_size + self.fd_size + 2)
+        return 4 + self.n_modules * (self.id_size + self.fd_size + 2) + self.z_size
 
     def pack(self, ctrl: Controller, arm_state):
         """Packed state of ``ctrl``'s current weights, lambda, sigma^2 and ``arm_state``."""
         parts = [np.asarray(arm_state, float).ravel()]
         parts += [m.id.W.ravel(order="F") for m in ctrl.modules]
         parts += [m.fd.W.ravel(order="F") for m in ctrl.modules]
-        return np.concatenate(parts + [ctrl.lam, ctrl.sig2])
+        return np.concatenate(parts + [ctrl.lam, ctrl.sig2, ctrl.z])
 
     def unpack(self, X, ctrl: Controller):
-        """Split ``X`` into ``(arm, [W_i], [V_i], lam, sig2)`` with the controller's shapes
+        """Split ``X`` into ``(arm, [W_i], [V_i], lam, sig2, z)`` with the controller's shapes
         (works for numpy arrays and CasADi symbols)."""
         b = self.blocks
         n = self.n_modules
         W = [ca.reshape(X[b[f"w{i + 1}"]], *ctrl.modules[i].id.W.shape) for i in range(n)]
         V = [ca.reshape(X[b[f"v{i + 1}"]], *ctrl.modules[i].fd.W.shape) for i in range(n)]
-        return X[b["arm"]], W, V, X[b["lambda"]], X[b["sigma2"]]
+        return X[b["arm"]], W, V, X[b["lambda"]], X[b["sigma2"]], X[b["z"]]
 
 
 def coupled_function(ctrl: Controller, frozen=()):
@@ -107,10 +113,11 @@ def coupled_function(ctrl: Controller, frozen=()):
     xd, xdd_d = ca.MX.sym("xd", 2), ca.MX.sym("xdd_d", 2)
     hyper = ca.MX.sym("hyper", len(HYPER))
     Wk = ca.MX.sym("Wk", *(ctrl.ik.W.shape if ctrl.ik is not None else (0, 0)))
-    s, Ws, Vs, lam, sig2 = layout.unpack(X, ctrl)
-    dW, dV, dlam, dsig2, _ = ctrl.learning_rates(s, xd, xdd_d, Ws, Vs, lam, sig2, Wk, hyper)
+    s, Ws, Vs, lam, sig2, z = layout.unpack(X, ctrl)
+    dW, dV, dlam, dsig2, dz, _ = ctrl.learning_rates(s, xd, xdd_d, Ws, Vs, lam, sig2, z, Wk,
+                                                     hyper)
     sdot, _ = ctrl.arm_rhs(s, xd, Ws, lam, Wk, hyper[HYPER.index("b_c")])
-    parts = {"arm": sdot, "lambda": dlam, "sigma2": dsig2}
+    parts = {"arm": sdot, "lambda": dlam, "sigma2": dsig2, "z": dz}
     for i in range(ctrl.n):
         parts[f"w{i + 1}"] = ca.vec(ca.mtimes(dW[i][0], dW[i][1].T))
         parts[f"v{i + 1}"] = ca.vec(ca.mtimes(dV[i][0], dV[i][1].T))

@@ -4,9 +4,19 @@ Every strategy implements one small interface, written in CasADi symbols so that
 same expressions drive the 5 ms discrete controller (Euler step of the rates) and the
 continuous coupled system of chapter 8:
 
-``rates(lam, sig2, sq_err, p) -> (dlam, dsig2)``
-    time derivatives of the responsibilities and variances given each module's squared
-    forward-prediction error ``sq_err_i = ||xdd - xdd_hat_i||^2``.
+``n_state(n)``, ``initial_state(n)``
+    size and initial value of the strategy's own state ``z`` (0 for the thesis's);
+``rates(lam, sig2, sq_err, z, cue, p) -> (dlam, dsig2, dz)``
+    time derivatives given each module's squared forward-prediction error
+    ``sq_err_i = ||xdd - xdd_hat_i||^2`` and a context cue (0 when there is none);
+``step(lam, sig2, sq_err, z, cue, p, dt) -> (lam', sig2', z')``
+    the 5 ms update; an Euler step of ``rates`` unless a strategy needs a form that keeps
+    lambda on the simplex for any error (its first-order expansion in ``dt`` is ``rates``);
+``learning_gain(lam, z, p)``
+    the per-module factor that gates learning (``lam`` in the thesis, (5.10), (8.4));
+``fd_error``
+    ``"blended"`` (5.10) or ``"own"``: which error the forward models learn from
+    (``None`` defers to :class:`symmotor.controller.ControllerParams`).
 
 New strategies register with :func:`register`; :data:`STRATEGIES` maps names to classes.
 """
@@ -15,10 +25,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 
 from .params import check_positive
 
-__all__ = ["GatingParams", "Softmax", "Fixed", "STRATEGIES", "register", "get"]
+__all__ = ["GatingParams", "Softmax", "Fixed", "Bayes", "Consolidating", "Cued",
+           "STRATEGIES", "register", "get", "soft_max"]
 
 STRATEGIES: dict = {}
 
@@ -38,7 +50,7 @@ def get(name):
 
 @dataclass(frozen=True)
 class GatingParams:
-    """Time constants of the responsibility and variance filters, (5.5)-(5.6).
+    """Constants of the gating strategies.
 
     Parameters
     ----------
@@ -48,50 +60,191 @@ class GatingParams:
         Variance filter time constant [s] (100, section 7.5.2).
     variance_alpha : float
         Proportionality constant of (5.6): one half (SPEC item 4, (8.9)).
+    kappa : float
+        Evidence rate of the Bayesian strategies [1/s]: how fast normalised prediction
+        errors accumulate into the log-posterior.
+    switch_rate : float
+        HMM context-switch rate q [1/s] (prior probability of a switch per second).
+    usage_scale : float
+        Consolidation: responsibility-weighted seconds of use after which a module learns
+        at half rate [s].
+    cue_rate : float
+        Learning rate of the cued responsibility predictor [1/s].
     """
 
     tau_lambda: float = 2.0
     tau_sigma: float = 100.0
     variance_alpha: float = 0.5
+    kappa: float = 2.0
+    switch_rate: float = 0.02
+    usage_scale: float = 200.0
+    cue_rate: float = 0.5
 
     def __post_init__(self):
-        for name in ("tau_lambda", "tau_sigma", "variance_alpha"):
+        for name in ("tau_lambda", "tau_sigma", "variance_alpha", "kappa", "switch_rate",
+                     "usage_scale", "cue_rate"):
             check_positive(name, getattr(self, name))
 
 
-def soft_max(sq_err, sig2):
-    """Responsibility update signal exp(-e_i/s_i) / sum_j exp(-e_j/s_j), (5.4) with the
-    minus sign of (5.5) (SPEC item 3); shifted by the minimum for numerical safety."""
-    a = -sq_err / sig2
-    a = a - ca.mmax(a)
-    w = ca.exp(a)
+def soft_max(a):
+    """exp(a_i) / sum_j exp(a_j), shifted by the maximum for numerical safety."""
+    w = ca.exp(a - ca.mmax(a))
     return w / ca.sum1(w)
 
 
+def _variance_rate(lam, sig2, sq_err, p):
+    # (5.6) with alpha = 1/2, gated by lambda_i.
+    return lam / p.tau_sigma * (-sig2 + p.variance_alpha * sq_err)
+
+
+class _Strategy:
+    fd_error = None
+
+    def n_state(self, n):
+        """Size of the strategy's own state for ``n`` modules."""
+        return 0
+
+    def initial_state(self, n):
+        """Initial value of the strategy's own state."""
+        return np.zeros(self.n_state(n))
+
+    def learning_gain(self, lam, z, p):
+        """Per-module learning gate: the responsibility itself, (5.10)/(8.4)."""
+        return lam
+
+    def step(self, lam, sig2, sq_err, z, cue, p, dt):
+        """One update over ``dt``: the Euler step of :meth:`rates`."""
+        dlam, dsig2, dz = self.rates(lam, sig2, sq_err, z, cue, p)
+        return lam + dt * dlam, sig2 + dt * dsig2, z + dt * dz
+
+
 @register
-class Softmax:
+class Softmax(_Strategy):
     """The thesis's filtered soft-max gating, (5.4)-(5.6).
 
-    ``dlam_i = (-lam_i + softmax_i) / tau_lambda``;
-    ``dsig2_i = lam_i / tau_sigma * (-sig2_i + alpha * sq_err_i)``.
+    ``dlam_i = (-lam_i + softmax_i(-sq_err / sig2)) / tau_lambda`` with the minus sign of
+    (5.5) (SPEC item 3); ``dsig2_i = lam_i / tau_sigma (-sig2_i + alpha sq_err_i)``.
     """
 
     name = "softmax"
 
-    def rates(self, lam, sig2, sq_err, p: GatingParams):
+    def rates(self, lam, sig2, sq_err, z, cue, p: GatingParams):
         """Rates of (5.5) and (5.6)."""
-        dlam = (-lam + soft_max(sq_err, sig2)) / p.tau_lambda
-        dsig2 = lam / p.tau_sigma * (-sig2 + p.variance_alpha * sq_err)
-        return dlam, dsig2
+        dlam = (-lam + soft_max(-sq_err / sig2)) / p.tau_lambda
+        return dlam, _variance_rate(lam, sig2, sq_err, p), z
 
 
 @register
-class Fixed:
+class Fixed(_Strategy):
     """Responsibilities held constant (tasks 1 and 2: one module, lambda = 1); the
     variances still follow (5.6), as the thesis computed them for tasks 3 and 4."""
 
     name = "fixed"
 
-    def rates(self, lam, sig2, sq_err, p: GatingParams):
+    def rates(self, lam, sig2, sq_err, z, cue, p: GatingParams):
         """Zero responsibility rate; variance rate of (5.6)."""
-        return 0 * lam, lam / p.tau_sigma * (-sig2 + p.variance_alpha * sq_err)
+        return 0 * lam, _variance_rate(lam, sig2, sq_err, p), z
+
+
+def _bayes_rate(lam, sig2, sq_err, prior, p):
+    """Continuous-time HMM (Wonham) filter: evidence plus switching toward ``prior``.
+
+    ``dlam_i = kappa lam_i (ebar - e_i) + q (prior_i - lam_i)``, ``e_i = sq_err_i/sig2_i``,
+    ``ebar = sum_j lam_j e_j``: the log-likelihood ratio of the Gaussian prediction errors
+    is integrated over time (over the movement, not the instant), and a context switch at
+    rate q pulls the posterior toward the prior. Keeps lam on the simplex.
+    """
+    e = sq_err / sig2
+    ebar = ca.dot(lam, e)
+    return p.kappa * lam * (ebar - e) + p.switch_rate * (prior - lam)
+
+
+@register
+class Bayes(_Strategy):
+    """Competitive modules with a movement-integrated likelihood and an HMM prior.
+
+    Responsibilities follow the continuous-time HMM filter of :func:`_bayes_rate` with a
+    uniform switching prior (Haruno, Wolpert and Kawato 2001, MOSAIC, with the HMM prior
+    made continuous; Wonham 1964). Each forward model learns from its own error
+    (competitive learning), so a module that is not responsible is not pulled toward the
+    current context. Variances follow (5.6).
+    """
+
+    name = "bayes"
+    fd_error = "own"
+
+    def prior(self, lam, z, cue, p):
+        """Switching prior of the HMM filter: uniform."""
+        n = lam.numel()
+        return ca.DM.ones(n) / n
+
+    def rates(self, lam, sig2, sq_err, z, cue, p: GatingParams):
+        """Rates of the HMM filter and of (5.6)."""
+        dlam = _bayes_rate(lam, sig2, sq_err, self.prior(lam, z, cue, p), p)
+        return dlam, _variance_rate(lam, sig2, sq_err, p), self._z_rate(lam, z, cue, p)
+
+    def _z_rate(self, lam, z, cue, p):
+        return 0 * z
+
+    def step(self, lam, sig2, sq_err, z, cue, p, dt):
+        """The discrete HMM forward filter over ``dt``: mix toward the prior with
+        probability ``q dt``, multiply by the likelihood ``exp(-kappa dt e_i)``,
+        normalise. Its first-order expansion is :meth:`rates`; it keeps lambda positive
+        and on the simplex for any error."""
+        e = sq_err / sig2
+        mixed = (1 - p.switch_rate * dt) * lam + p.switch_rate * dt * self.prior(lam, z, cue, p)
+        post = mixed * ca.exp(-p.kappa * dt * (e - ca.mmin(e)))
+        lam2 = post / ca.sum1(post)
+        dsig2 = _variance_rate(lam, sig2, sq_err, p)
+        return lam2, sig2 + dt * dsig2, z + dt * self._z_rate(lam, z, cue, p)
+
+
+@register
+class Consolidating(Bayes):
+    """:class:`Bayes` plus consolidation (thesis 9.2): module i learns at the rate
+    ``lam_i / (1 + z_i / usage_scale)`` where ``dz_i = lam_i`` accumulates its use, so
+    trained modules become harder to change."""
+
+    name = "consolidating"
+
+    def n_state(self, n):
+        """One usage integral per module."""
+        return n
+
+    def _z_rate(self, lam, z, cue, p):
+        return lam
+
+    def learning_gain(self, lam, z, p):
+        """Responsibility divided by the consolidation factor."""
+        return lam / (1 + z / p.usage_scale)
+
+
+@register
+class Cued(Bayes):
+    """:class:`Bayes` with a MOSAIC responsibility predictor fed by a context cue.
+
+    The predictor ``eta = softmax(Theta [1, cue])`` (``Theta``: n x 2, the strategy's
+    state) is learned to predict the posterior, ``dTheta = cue_rate (lam - eta) [1, cue]^T``,
+    and replaces the uniform prior of the HMM filter, so a learned cue recalls the right
+    module at the start of a move. With no cue (``cue = 0`` throughout) the predictor can
+    only learn the overall usage and the strategy reduces to a biased :class:`Bayes`.
+    """
+
+    name = "cued"
+
+    def n_state(self, n):
+        """The predictor's weights, n x 2, column-major."""
+        return 2 * n
+
+    def _eta(self, lam, z, cue):
+        n = lam.numel()
+        feat = ca.vertcat(1, cue)
+        return soft_max(ca.mtimes(ca.reshape(z, n, 2), feat)), feat
+
+    def prior(self, lam, z, cue, p):
+        """The responsibility predictor's output eta."""
+        return self._eta(lam, z, cue)[0]
+
+    def _z_rate(self, lam, z, cue, p):
+        eta, feat = self._eta(lam, z, cue)
+        return ca.vec(p.cue_rate * ca.mtimes(lam - eta, feat.T))

@@ -61,14 +61,15 @@ class TaskSpec:
 
 
 def _state_arrays(ctrl):
-    arrs = {"lam": ctrl.lam, "sig2": ctrl.sig2}
+    arrs = {"lam": ctrl.lam, "sig2": ctrl.sig2, "z": ctrl.z}
     for i, m in enumerate(ctrl.modules):
         arrs[f"W{i}"], arrs[f"V{i}"] = m.id.W, m.fd.W
     return arrs
 
 
 def save_controller(ctrl, path, **meta):
-    """Atomically save every module's weights, lam and sig2 (one .npz) with metadata."""
+    """Atomically save every module's weights, lam, sig2 and the gating state z (one
+    .npz) with metadata."""
     import io
     from .report import write_atomic
     buf = io.BytesIO()
@@ -91,7 +92,7 @@ def load_controller(ctrl, path):
                                  f"{arr.shape}")
         for i, m in enumerate(ctrl.modules):
             m.id.W, m.fd.W = d[f"W{i}"].copy(), d[f"V{i}"].copy()
-        ctrl.lam, ctrl.sig2 = d["lam"].copy(), d["sig2"].copy()
+        ctrl.lam, ctrl.sig2, ctrl.z = d["lam"].copy(), d["sig2"].copy(), d["z"].copy()
     return meta
 
 

@@ -24,11 +24,11 @@ def make(strategy="softmax", n=2, lam=None, params=None, **kw):
 
 
 @pytest.mark.parametrize("strategy", sorted(gating.STRATEGIES))
-def test_responsibilities_stay_positive_and_sum_to_one(strategy):
+def test_responsibilities_stay_non_negative_and_sum_to_one(strategy):
     c = make(strategy)
     for g in targets()[:3]:
         r = c.run_move(START, g, b_c=40.0, jit=False)
-        assert np.all(r["lam"] > 0)
+        assert np.all(r["lam"] >= 0)   # exp underflow may give an exact 0
         np.testing.assert_allclose(r["lam"].sum(axis=1), 1.0, atol=1e-9)
     assert np.all(c.sig2 > 0)
 
@@ -58,7 +58,7 @@ def test_zero_responsibility_module_untouched_in_one_step():
     f = c.step_function()
     W = [m.id.W for m in c.modules]
     V = [m.fd.W for m in c.modules]
-    out = f(np.array([0.3, 1.5, 0.5, -0.5]), *W, *V, c.lam, c.sig2, 0.1,
+    out = f(np.array([0.3, 1.5, 0.5, -0.5]), *W, *V, c.lam, c.sig2, c.z, 0.1,
             np.r_[START, targets()[0]], np.zeros((0, 0)), c.hyper(40.0))
     np.testing.assert_array_equal(np.asarray(out[2]), W[1])
     np.testing.assert_array_equal(np.asarray(out[4]), V[1])

@@ -26,7 +26,7 @@ def test_layout_blocks_tile_the_state():
     np.testing.assert_array_equal(covered, np.arange(lay.size))
     assert list(lay.blocks)[:3] == ["arm", "w1", "w2"]
     X = lay.pack(c, [0.3, 1.5, 0.1, -0.2])
-    s, W, V, lam, sig2 = lay.unpack(X, c)
+    s, W, V, lam, sig2, z = lay.unpack(X, c)
     np.testing.assert_array_equal(np.asarray(V[1]), c.modules[1].fd.W)
 
 
@@ -40,7 +40,7 @@ def test_euler_step_of_coupled_rates_is_the_controller_update():
     xd = min_jerk([t], start, goal, c.move.duration)[0][0]
     Xdot = np.asarray(F(X, xd, [0, 0], np.zeros((0, 0)), c.hyper(40.0))).ravel()
     out = c.step_function()(s0, *[m.id.W for m in c.modules], *[m.fd.W for m in c.modules],
-                            c.lam, c.sig2, t, np.r_[start, goal], np.zeros((0, 0)),
+                            c.lam, c.sig2, c.z, t, np.r_[start, goal], np.zeros((0, 0)),
                             c.hyper(40.0))
     dt = c.move.dt
     b = lay.blocks

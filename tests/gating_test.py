@@ -1,0 +1,52 @@
+"""Every gating strategy: its 5 ms step is consistent with its rates, and the simplex holds."""
+import casadi as ca
+import numpy as np
+import pytest
+
+from symmotor import gating
+
+P = gating.GatingParams()
+
+
+def _eval(strategy, fn, n=2, dt=None, err=(0.4, 2.5), lam=(0.7, 0.3), cue=1.0):
+    lam_s, sig2_s, err_s = ca.SX.sym("l", n), ca.SX.sym("s", n), ca.SX.sym("e", n)
+    z_s = ca.SX.sym("z", strategy.n_state(n))
+    out = (strategy.rates(lam_s, sig2_s, err_s, z_s, cue, P) if dt is None else
+           strategy.step(lam_s, sig2_s, err_s, z_s, cue, P, dt))
+    f = ca.Function("f", [lam_s, sig2_s, err_s, z_s], list(out))
+    z0 = 0.1 * np.arange(strategy.n_state(n))
+    return [np.asarray(o).ravel() for o in f(np.array(lam), [0.3, 1.0], np.array(err), z0)], \
+        np.r_[lam, [0.3, 1.0], z0]
+
+
+@pytest.mark.parametrize("name", sorted(gating.STRATEGIES))
+def test_step_is_first_order_consistent_with_rates(name):
+    s = gating.get(name)
+    rates, _ = _eval(s, "rates")
+    for dt in (1e-3, 1e-5):
+        new, x0 = _eval(s, "step", dt=dt)
+        x_new = np.concatenate(new)
+        fd = (x_new - x0) / dt
+        np.testing.assert_allclose(fd, np.concatenate(rates), rtol=0, atol=50 * dt + 1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(gating.STRATEGIES))
+def test_step_keeps_responsibilities_on_the_simplex_for_large_errors(name):
+    s = gating.get(name)
+    if name == "fixed":
+        pytest.skip("fixed responsibilities do not move")
+    (lam, _, _), _ = _eval(s, "step", dt=0.005, err=(1e3, 1e-3))
+    assert np.all(lam >= 0) and lam.sum() == pytest.approx(1.0)
+
+
+def test_bayes_rate_drives_lambda_toward_the_better_module():
+    s = gating.get("bayes")
+    (dlam, _, _), _ = _eval(s, "rates", err=(0.1, 3.0), lam=(0.5, 0.5))
+    assert dlam[0] > 0 > dlam[1]
+    (dlam, _, _), _ = _eval(gating.get("softmax"), "rates", err=(0.1, 3.0), lam=(0.5, 0.5))
+    assert dlam[0] > 0 > dlam[1]
+
+
+def test_bad_params_rejected():
+    with pytest.raises(ValueError, match="kappa"):
+        gating.GatingParams(kappa=0)
