@@ -30,7 +30,7 @@ import numpy as np
 from .params import check_positive
 
 __all__ = ["GatingParams", "Softmax", "Fixed", "Bayes", "Consolidating", "Cued",
-           "STRATEGIES", "register", "get", "soft_max"]
+           "STRATEGIES", "register", "get", "soft_max", "neg_log_likelihood"]
 
 STRATEGIES: dict = {}
 
@@ -146,15 +146,25 @@ class Fixed(_Strategy):
         return 0 * lam, _variance_rate(lam, sig2, sq_err, p), z
 
 
+def neg_log_likelihood(sq_err, sig2):
+    """Negative log-likelihood (up to a constant) of a 2-D Gaussian error with per-axis
+    variance ``sig2``: ``sq_err / (2 sig2) + log sig2``."""
+    return sq_err / (2 * sig2) + ca.log(sig2)
+
+
 def _bayes_rate(lam, sig2, sq_err, prior, p):
     """Continuous-time HMM (Wonham) filter: evidence plus switching toward ``prior``.
 
-    ``dlam_i = kappa lam_i (ebar - e_i) + q (prior_i - lam_i)``, ``e_i = sq_err_i/sig2_i``,
-    ``ebar = sum_j lam_j e_j``: the log-likelihood ratio of the Gaussian prediction errors
-    is integrated over time (over the movement, not the instant), and a context switch at
-    rate q pulls the posterior toward the prior. Keeps lam on the simplex.
+    ``dlam_i = kappa lam_i (ebar - e_i) + q (prior_i - lam_i)`` with ``e_i`` the negative
+    log-likelihood of module i's 2-D Gaussian prediction error of per-axis variance
+    ``sig2_i``, ``e_i = sq_err_i / (2 sig2_i) + log sig2_i`` (:func:`neg_log_likelihood`),
+    and ``ebar = sum_j lam_j e_j``: the log-likelihood ratio is integrated over time (over
+    the movement, not the instant), and a context switch at rate q pulls the posterior
+    toward the prior. Keeps lam on the simplex. Unlike the soft-max of (5.4), the
+    normalisation term ``log sig2_i`` does not let an uncertain (untrained) module win
+    every context.
     """
-    e = sq_err / sig2
+    e = neg_log_likelihood(sq_err, sig2)
     ebar = ca.dot(lam, e)
     return p.kappa * lam * (ebar - e) + p.switch_rate * (prior - lam)
 
@@ -191,7 +201,7 @@ class Bayes(_Strategy):
         probability ``q dt``, multiply by the likelihood ``exp(-kappa dt e_i)``,
         normalise. Its first-order expansion is :meth:`rates`; it keeps lambda positive
         and on the simplex for any error."""
-        e = sq_err / sig2
+        e = neg_log_likelihood(sq_err, sig2)
         mixed = (1 - p.switch_rate * dt) * lam + p.switch_rate * dt * self.prior(lam, z, cue, p)
         post = mixed * ca.exp(-p.kappa * dt * (e - ca.mmin(e)))
         lam2 = post / ca.sum1(post)

@@ -87,6 +87,8 @@ def load_controller(ctrl, path):
         if meta["n"] != ctrl.n:
             raise ValueError(f"{path}: holds {meta['n']} modules, controller has {ctrl.n}")
         for key, arr in _state_arrays(ctrl).items():
+            if key not in d.files:
+                raise ValueError(f"{path}: no {key!r} stored (saved by another version?)")
             if d[key].shape != arr.shape:
                 raise ValueError(f"{path}: {key} has shape {d[key].shape}, expected "
                                  f"{arr.shape}")
