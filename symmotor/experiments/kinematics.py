@@ -42,8 +42,9 @@ def error_vector_figure(points, estimates, title, workspace, spacing):
     workspace : tuple
         ``(lower, upper)`` corners of the workspace [m], drawn as a box.
     spacing : float
-        Distance between neighbouring arrows [m]; the scale makes the 95th-percentile
-        arrow about 0.6 of it.
+        Distance between neighbouring arrows [m]; the scale (1, 2 or 5 x 10^k) makes
+        the 75th-percentile arrow at most 0.6 of it, so the few large edge errors draw
+        longer.
 
     Returns
     -------
@@ -52,8 +53,8 @@ def error_vector_figure(points, estimates, title, workspace, spacing):
         Factor by which the arrows are lengthened.
     """
     d = estimates - points
-    p95 = float(np.percentile(np.linalg.norm(d, axis=1), 95)) if len(d) else 0.0
-    scale = _nice_scale(0.6 * spacing / p95) if p95 > 0 else 1
+    p75 = float(np.percentile(np.linalg.norm(d, axis=1), 75)) if len(d) else 0.0
+    scale = _nice_scale(0.6 * spacing / p75) if p75 > 0 else 1
     fig, ax = plt.subplots(figsize=(5.5, 5.5))
     (x0, y0), (x1, y1) = workspace
     ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], "k:", lw=0.8)
