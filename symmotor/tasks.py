@@ -158,7 +158,8 @@ def train(ctrl: Controller, spec: TaskSpec, checkpoint=None, progress=None,
     return hist
 
 
-def validate(ctrl: Controller, b_c=0.0, goals=None, only=None, target_params=None):
+def validate(ctrl: Controller, b_c=0.0, goals=None, only=None, target_params=None,
+             gate=False, cue=0.0):
     """Reaches to ``goals`` with learning and gating frozen; RMS position error.
 
     Parameters
@@ -173,26 +174,37 @@ def validate(ctrl: Controller, b_c=0.0, goals=None, only=None, target_params=Non
         Validate module ``only`` alone (its lambda set to 1, the others 0).
     target_params : TargetParams, optional
         Target geometry.
+    gate : bool
+        Let the responsibilities evolve during validation (weights stay frozen); the
+        controller's lambda, sigma^2 and z are restored afterwards.
+    cue : float
+        Context cue for cued strategies.
 
     Returns
     -------
     dict
-        ``rms_mm`` {total, x, y}, ``lambda_mean``, and the paths ``x``, ``xd``.
+        ``rms_mm`` {total, x, y}; ``fd_rms_acc`` {x, y}: RMS of the blended forward
+        estimate's error [m/s^2] with learning frozen; ``lambda_mean``; the paths ``x``,
+        ``xd``.
     """
     tp = target_params or TargetParams()
     goals = targets(tp) if goals is None else np.atleast_2d(check_finite("goals", goals))
-    saved = ctrl.lam.copy()
+    saved = ctrl.lam.copy(), ctrl.sig2.copy(), ctrl.z.copy()
     if only is not None:
         lam = np.zeros(ctrl.n)
         lam[only] = 1.0
         ctrl.lam = lam
     try:
-        runs = [ctrl.run_move(tp.center, g, b_c=b_c, learn=False) for g in goals]
+        runs = [ctrl.run_move(tp.center, g, b_c=b_c, learn=False, gate=gate, cue=cue)
+                for g in goals]
     finally:
-        ctrl.lam = saved
+        ctrl.lam, ctrl.sig2, ctrl.z = saved
     x = np.stack([r["x"] for r in runs])
     xd = np.stack([r["xd"] for r in runs])
     tot, ax = rms_error(x, xd)
+    _, fd_ax = rms_error(np.stack([r["xdd_hat"] for r in runs]),
+                         np.stack([r["xdd"] for r in runs]))
     lam_mean = np.mean(np.concatenate([r["lam"] for r in runs]), axis=0)
     return {"rms_mm": {"total": 1e3 * tot, "x": 1e3 * ax[0], "y": 1e3 * ax[1]},
+            "fd_rms_acc": {"x": float(fd_ax[0]), "y": float(fd_ax[1])},
             "lambda_mean": lam_mean.tolist(), "x": x, "xd": xd}

@@ -25,14 +25,10 @@ THESIS = {
 
 
 def _ik_model(ctx):
-    """The learned inverse kinematic net of section 7.3 (trained or loaded), or the exact
-    IK when the kinematics module is unavailable."""
-    try:
-        from ..kinematics import load_or_train
-    except ImportError:
-        ctx.note("Inverse kinematic model: exact IK (learned kinematic nets unavailable).")
-        return None
-    return load_or_train(ctx.out / "models", quick=ctx.quick)[1]
+    """The learned inverse kinematic net of section 7.3 (trained or loaded)."""
+    from ..kinematics import KinematicParams, load_or_train
+    return load_or_train(ctx.out / "models", KinematicParams(seed=ctx.seed), quick=ctx.quick,
+                         progress=ctx.progress)[1]
 
 
 def _sizes(ctx):
@@ -99,8 +95,8 @@ def inverse_dynamics(ctx):
     ctx.savefig(_paths_fig(val["x"], val["xd"], "Fig. 7-12: after preliminary ID training"),
                 "fig7-12_inverse_dynamics", "Fig. 7-12: hand paths with the 4 mm band "
                 "(dotted) after feedback-error training, learning frozen.")
-    ctx.note("RMS over the 8 targets with learning frozen after training; "
-             f"{'learned' if ik is not None else 'exact'} inverse kinematic model; the "
+    ctx.note("RMS over the 8 targets with learning frozen after training; learned inverse "
+             "kinematic model (section 7.3); the "
              "arm integrated by RK4 with the inverse model in the loop at every stage.")
     return {"rms_mm": {"x": val["rms_mm"]["x"], "y": val["rms_mm"]["y"]},
             "moves": spec.n_sets * 8, "alpha_id": 0.1,
@@ -108,8 +104,16 @@ def inverse_dynamics(ctx):
             "sim_s": hist["sim_s"], "wall_s": time.time() - t0}
 
 
-def _controller(ctx, modules, lam, sig2, strategy="softmax"):
-    return Controller(modules, ik=_ik_model(ctx), params=ControllerParams(),
+#: Forward-model step used in the tasks. The thesis's alpha_fd = 0.2 is, in this
+#: normalisation (||g||^2 ~ 3.8 for a 4096-node net), a step that removes ~76 % of the
+#: error at every 5 ms update: the net then tracks the acceleration instead of modelling
+#: it (online sigma^2 ~0.05 but ~1.4 m/s^2 RMS with learning frozen). 0.02 generalises
+#: (~0.3 m/s^2 frozen). Task 1 reports both.
+TASK_ALPHA_FD = 0.02
+
+
+def _controller(ctx, modules, lam, sig2, strategy="softmax", alpha_fd=TASK_ALPHA_FD):
+    return Controller(modules, ik=_ik_model(ctx), params=ControllerParams(alpha_fd=alpha_fd),
                       strategy=strategy, lam=lam, sig2=sig2)
 
 
@@ -153,8 +157,22 @@ def _task_result(ctx, name, spec, hist, wall, ctrl, validation):
 
 def _single_section(ctx, name, b_c, fig):
     ctrl, spec, hist, wall = _single(ctx, name, b_c)
-    val = validate(ctrl, b_c=b_c)["rms_mm"]
-    res = _task_result(ctx, name, spec, hist, wall, ctrl, {"context": val})
+    v = validate(ctrl, b_c=b_c)
+    res = _task_result(ctx, name, spec, hist, wall, ctrl, {"context": v["rms_mm"]})
+    res["alpha_fd"] = TASK_ALPHA_FD
+    res["fd_rms_acc_frozen"] = v["fd_rms_acc"]
+    ctx.row(f"{name} forward model RMS acc x / y, learning frozen [m/s^2]", "-",
+            "{x:.3g} / {y:.3g}".format(**v["fd_rms_acc"]))
+    if name == "task1" and not ctx.quick:
+        # The thesis's literal alpha_fd, same schedule, for comparison (not checkpointed).
+        fd_n, id_n = _sizes(ctx)
+        alt = _controller(ctx, [new_module(fd_n, id_n)], [1.0], [1.0], "fixed", alpha_fd=0.2)
+        train(alt, spec, progress=ctx.progress)
+        va = validate(alt, b_c=b_c)
+        res["alpha_fd_0.2"] = {"sigma2": float(alt.sig2[0]), "fd_rms_acc_frozen":
+                               va["fd_rms_acc"], "rms_mm": va["rms_mm"]}
+        ctx.row("task1 with thesis alpha_fd = 0.2: sigma^2 / frozen FD RMS x [m/s^2]",
+                "0.30 / -", f"{alt.sig2[0]:.3g} / {va['fd_rms_acc']['x']:.3g}")
     for k in ("total", "x", "y"):
         ctx.row(f"{name} RMS position error {k} [mm]", THESIS[name][k], res["rms_mm"][k])
     ctx.row(f"{name} filtered variance sigma^2 [m^2/s^4]", 0.30 if b_c == 0 else 0.72,
