@@ -50,3 +50,17 @@ def test_bayes_rate_drives_lambda_toward_the_better_module():
 def test_bad_params_rejected():
     with pytest.raises(ValueError, match="kappa"):
         gating.GatingParams(kappa=0)
+
+
+@pytest.mark.parametrize("name", ["bayes", "consolidating", "cued"])
+def test_new_strategies_separate_two_known_contexts(name):
+    from symmotor.toy import two_context_toy
+    r = two_context_toy(name, train_s=60.0, eval_s=10.0, dt=0.02)
+    assert r["lambda_A"][0] > 0.9 and r["lambda_B"][1] > 0.9
+    assert r["module1_drift"] < 0.1
+
+
+def test_thesis_softmax_fails_the_same_toy():
+    from symmotor.toy import two_context_toy
+    r = two_context_toy("softmax", train_s=60.0, eval_s=10.0, dt=0.02)
+    assert r["lambda_A"][0] < 0.9 or r["module1_drift"] > 0.1
