@@ -16,7 +16,8 @@ Everything runs inside CasADi:
 :func:`fd_step_function`
     MX: the arm interval plus one network update, weights a dense matrix in and out.
 :func:`fd_move_function`
-    the step folded over a whole reach (``mapaccum``, only the last weights kept).
+    the step folded over a whole reach (240 chained calls in one MX graph, or
+    ``mapaccum``); only the last weights come back.
 :class:`ForwardDynamicsTrainer`
     compiles the move once (:func:`symmotor.codegen.compiled`, cached; interpreted
     fallback), trains over random target sets, validates often and keeps the best weights.
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -213,9 +214,8 @@ def arm_sample_function(arm_params: ArmParams | None = None,
     (x_d the minimum-jerk path from ``x0`` to ``xf``, section 6.2) and the curl-field
     force ``b_c * [[0, -1], [1, 0]] xdot`` at the hand ((6.1)/(7.8), SPEC item 2;
     ``b_c`` is an input, so one compiled function serves both contexts). At the sample
-    time ``t``
-    it also returns the forward model's input ``(x, xdot, u)`` ((4.1), (4.2)) and the true
-    hand acceleration ``xdd`` (4.3).
+    time ``t`` it also returns the forward model's input ``(x, xdot, u)`` ((4.1), (4.2))
+    and the true hand acceleration ``xdd`` (4.3).
 
     Parameters
     ----------

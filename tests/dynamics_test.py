@@ -9,10 +9,9 @@ import pytest
 from derivcheck import check_derivatives
 from symmotor import dynamics as dyn
 from symmotor.arm import Arm
-from symmotor.params import ArmParams, CurlField, MoveParams
+from symmotor.params import CurlField
 from symmotor.rbf import RBFNet
 from symmotor.simulate import openloop_reaches
-from symmotor.trajectory import min_jerk
 
 
 @pytest.fixture(scope="module")

@@ -94,7 +94,9 @@ def _round(d):
 def _train_model(ctx, params, label, lstsq_stride, do_lstsq, plain=True):
     tr = ForwardDynamicsTrainer(params, name=label)
     res = tr.train(progress=ctx.progress)
-    best, final = tr.validate(res.net.W), tr.validate(res.W_final)
+    # the history already holds the validation of the kept and of the last weights
+    final = res.history[-1]
+    best = next(h for h in res.history if h["moves"] == res.best_moves)
     zero = tr.validate(np.zeros_like(res.W_final))
     out = {"nodes": params.n_nodes, "b_c": params.b_c, "moves": params.moves,
            "best_moves": res.best_moves,
@@ -217,7 +219,8 @@ def forward_dynamics(ctx):
         f"in random sets of eight; {moves} reaches per net (the thesis: about 100 per "
         "target). Every 5 ms the net takes one gradient step (3.6)/(5.10) with "
         "alpha_fd = 0.2 on the error between the true hand acceleration (4.3) and its "
-        "estimate, skipped inside the boundary layer ||e|| < 0.17 m/s^2. All weights "
+        "estimate, skipped inside the boundary layer ||e|| < 0.17 m/s^2 (the tolerance "
+        "7.4.1 states for the 4096-node net; used for both sizes). All weights "
         "start at zero. Arm: RK4 with 1 ms substeps, u recomputed at every stage.")
     ctx.note(
         "Validation (section 7.4.1): the time history of the estimate along reaches to the "
