@@ -11,7 +11,14 @@ def _reproduce(args):
     names = args.only.split(",") if args.only else list(SECTIONS)
     names = [n.strip() for n in names if n.strip()]
     try:
-        _, text = run_sections(names, args.out, quick=args.quick, seed=args.seed)
+        options = {}
+        for item in args.set or []:
+            key, sep, value = item.partition("=")
+            if not sep or not key:
+                raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+            options[key.strip()] = value.strip()
+        _, text = run_sections(names, args.out, quick=args.quick, seed=args.seed,
+                               options=options)
     except ValueError as exc:
         print(f"symmotor reproduce: {exc}", file=sys.stderr)
         return 2
@@ -35,6 +42,8 @@ def main(argv=None):
     rep.add_argument("--json", action="store_true",
                      help="print the results JSON on stdout and nothing else")
     rep.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    rep.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="section option, e.g. strategy=bayes (repeatable)")
     rep.set_defaults(func=_reproduce)
     sub.add_parser("sections", help="list the reproduce sections").set_defaults(
         func=_list_sections)

@@ -61,6 +61,7 @@ class Context:
     out: Path
     quick: bool = False
     seed: int = 0
+    options: dict = field(default_factory=dict)
     results: dict = field(default_factory=dict)
     rows: list = field(default_factory=list)
     figures: list = field(default_factory=list)
@@ -140,13 +141,27 @@ def render_report(ctx, order):
     return "\n".join(lines) + "\n"
 
 
-def run_sections(names, out, quick=False, seed=0):
-    """Run the named sections in registry order; write results.json and report.md."""
+def run_sections(names, out, quick=False, seed=0, options=None):
+    """Run the named sections in registry order; write results.json and report.md.
+
+    Parameters
+    ----------
+    names : list of str
+        Sections to run.
+    out : path
+        Output folder.
+    quick : bool
+        Shrink long experiments.
+    seed : int
+        Random seed.
+    options : dict, optional
+        Section options (``--set KEY=VALUE``), e.g. ``{"strategy": "bayes"}``.
+    """
     unknown = [n for n in names if n not in SECTIONS]
     if unknown:
         raise ValueError(f"unknown section(s) {unknown}; known: {sorted(SECTIONS)}")
     order = sorted(names, key=lambda n: (SECTIONS[n].order, n))
-    ctx = Context(out=Path(out), quick=quick, seed=seed)
+    ctx = Context(out=Path(out), quick=quick, seed=seed, options=dict(options or {}))
     ctx.out.mkdir(parents=True, exist_ok=True)
     for name in order:
         ctx.current = name

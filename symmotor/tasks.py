@@ -46,6 +46,8 @@ class TaskSpec:
         Seed of the random target order.
     record_every : int
         Record every ``record_every``-th set of eight (4, section 7.5.1).
+    cue : float
+        Context cue presented to cued gating strategies (0: no cue).
     """
 
     name: str
@@ -53,6 +55,7 @@ class TaskSpec:
     moves: int = 648
     seed: int = 0
     record_every: int = 4
+    cue: float = 0.0
 
     @property
     def n_sets(self):
@@ -141,7 +144,7 @@ def train(ctrl: Controller, spec: TaskSpec, checkpoint=None, progress=None,
         rec = (k + 1) % spec.record_every == 0
         xs, xds, lams = [], [], []
         for j in order[8 * k: 8 * k + 8]:
-            r = ctrl.run_move(tp.center, goals[j], b_c=spec.b_c)
+            r = ctrl.run_move(tp.center, goals[j], b_c=spec.b_c, cue=spec.cue)
             lams.append(r["lam"].mean(axis=0))
             if rec:
                 xs.append(r["x"]), xds.append(r["xd"])

@@ -1,0 +1,116 @@
+"""Sections ``task3_stable`` and ``alternating``: gating that retains two behaviours
+(issue 7; thesis section 9.2, MOSAIC, HMM priors)."""
+from __future__ import annotations
+
+import copy
+import time
+
+import numpy as np
+
+from .. import gating
+from ..cycle import lambda_fixed_point
+from ..plots import plt
+from ..report import section
+from ..tasks import TaskSpec, new_module, train, validate
+from .tasks import THESIS, _controller, _lambda_fig, _moves, _record_every, _single, _sizes
+
+#: Strategies compared in ``task3_stable``; the first is the default ("best").
+STRATEGIES = ("consolidating", "bayes", "cued", "softmax")
+
+
+def _initial_z(name, task1_sim_s):
+    """Consolidation starts from module 1's use in task 1 (lambda = 1 throughout)."""
+    z = gating.get(name).initial_state(2)
+    if name == "consolidating":
+        z = np.array([task1_sim_s, 0.0])
+    return z
+
+
+def _train_task3(ctx, name):
+    c1, _, h1, _ = _single(ctx, "task1", 0.0)
+    fd_n, id_n = _sizes(ctx)
+    ctrl = _controller(ctx, [copy.deepcopy(c1.modules[0]), new_module(fd_n, id_n)],
+                       [0.9, 0.1], [float(c1.sig2[0]), 10.0], strategy=name)
+    ctrl.z = _initial_z(name, h1["sim_s"])
+    spec = TaskSpec(f"task3_{name}", b_c=40.0, moves=_moves(ctx, 500), seed=ctx.seed + 2,
+                    record_every=_record_every(ctx), cue=1.0)
+    t0 = time.time()
+    hist = train(ctrl, spec, checkpoint=ctx.out / "checkpoints" / f"{spec.name}.npz",
+                 progress=ctx.progress)
+    return ctrl, spec, hist, time.time() - t0
+
+
+def _evaluate(ctrl):
+    """Mean lambda per context (learning frozen, gating on), each context's error with its
+    winning module alone, and the lambda cycle map's fixed point and multiplier."""
+    out = {"lambda": {}, "winner": {}, "validation_rms_mm": {}, "stability": {}}
+    for key, b_c, cue in (("context1", 0.0, 0.0), ("context2", 40.0, 1.0)):
+        v = validate(ctrl, b_c, gate=True, cue=cue)
+        win = int(np.argmax(v["lambda_mean"]))
+        out["lambda"][key] = v["lambda_mean"]
+        out["winner"][key] = win + 1
+        out["validation_rms_mm"][key] = validate(ctrl, b_c, only=win)["rms_mm"]["total"]
+        fp = lambda_fixed_point(ctrl, b_c, cue, lam0=v["lambda_mean"] if False else None,
+                                max_cycles=12)
+        out["stability"][key] = fp
+    stab = out["stability"]
+    partitioned = (out["winner"]["context1"] != out["winner"]["context2"]
+                   and min(max(stab[k]["lambda"]) for k in stab) >= 0.9)
+    stable = all(abs(stab[k]["multiplier"]) < 1 for k in stab)
+    out["verdict"] = ("partitioned and stable" if partitioned and stable else
+                      "partitioned, not shown stable" if partitioned else
+                      "not partitioned")
+    return out
+
+
+@section("task3_stable", title="Task 3 with gating that retains two behaviours (issue 7)",
+         order=56)
+def task3_stable(ctx):
+    """Task 3 (task-1 module + empty module, curl field) with each gating strategy."""
+    t0 = time.time()
+    chosen = ctx.options.get("strategy")
+    names = [chosen] if chosen else list(STRATEGIES)
+    unknown = [n for n in names if n not in gating.STRATEGIES]
+    if unknown:
+        raise ValueError(f"unknown strategy {unknown}; known: {sorted(gating.STRATEGIES)}")
+    t1 = validate(_single(ctx, "task1", 0.0)[0], 0.0)["rms_mm"]["total"]
+    t2 = validate(_single(ctx, "task2", 40.0)[0], 40.0)["rms_mm"]["total"]
+    comparison = {}
+    for name in names:
+        ctrl, spec, hist, wall = _train_task3(ctx, name)
+        ev = _evaluate(ctrl)
+        ev.update(moves=spec.n_sets * 8, wall_s=wall, sim_s=hist["sim_s"],
+                  lambda_history=hist["lambda_history"])
+        comparison[name] = ev
+        ctx.savefig(_lambda_fig(hist["lambda_history"], f"task 3, {name} gating"),
+                    f"task3_stable_{name}_lambda",
+                    f"Mean responsibility per set of eight in the curl field, {name} gating.")
+        for key in ("context1", "context2"):
+            ctx.row(f"task3_stable [{name}] lambda in {key}", "-" if name != "softmax"
+                    else str(THESIS["task3"]["lambda"]),
+                    str([round(v, 3) for v in ev["lambda"][key]]))
+            ctx.row(f"task3_stable [{name}] {key} RMS, winning module alone [mm]",
+                    f"<= {1.25 * (t1 if key == 'context1' else t2):.3g} (1.25x task "
+                    f"{1 if key == 'context1' else 2})", ev["validation_rms_mm"][key])
+            fp = ev["stability"][key]
+            ctx.row(f"task3_stable [{name}] {key} lambda cycle fixed point / multiplier",
+                    "-", f"{fp['lambda'][0]:.3g} / {fp['multiplier']:.3g}")
+        ctx.row(f"task3_stable [{name}] verdict", "-", ev["verdict"])
+    best = names[0]
+    res = {"strategy": best, "lambda_context1": comparison[best]["lambda"]["context1"],
+           "lambda_context2": comparison[best]["lambda"]["context2"],
+           "validation_rms_mm": comparison[best]["validation_rms_mm"],
+           "stability": {"verdict": comparison[best]["verdict"],
+                         **comparison[best]["stability"]},
+           "moves": comparison[best]["moves"],
+           "single_module_rms_mm": {"task1": t1, "task2": t2},
+           "comparison": comparison, "wall_s": time.time() - t0,
+           "sim_s": sum(c["sim_s"] for c in comparison.values())}
+    ctx.note("Validation: the 8 targets with learning frozen and the gating running "
+             "(mean lambda over the reaches), then each context's error with its winning "
+             "module alone. Stability: the map of lambda over one cycle of the 8 reaches "
+             "(weights frozen, sigma^2 held) iterated to its fixed point; its multiplier "
+             "(log-odds coordinates) inside the unit circle means a stable periodic regime "
+             "of the gating. Context cue (cued strategy only): 0 without field, 1 in the "
+             "curl field.")
+    return res
