@@ -35,8 +35,8 @@ import casadi as ca
 import numpy as np
 
 from . import arm as arm_mod
-from .params import (ArmParams, CurlField, MoveParams, TargetParams, check_finite,
-                     check_positive)
+from .params import (FD_DOMAIN, ID_DOMAIN, ArmParams, CurlField, MoveParams, TargetParams,
+                     check_finite, check_positive)
 from .rbf import Grid, RBFNet, online_update, step_size
 from .trajectory import min_jerk_expr, target_order, targets, validation_targets
 
@@ -46,11 +46,9 @@ __all__ = ["FD_INPUTS", "FD_LOWER", "FD_UPPER", "ID_INPUTS", "ID_LOWER", "ID_UPP
            "ForwardDynamicsTrainer", "TrainingResult", "rms_acc"]
 
 FD_INPUTS = ("x", "y", "xdot", "ydot", "u1", "u2")
-FD_LOWER = (-0.25, 0.10, -0.5, -0.5, -1.0, 0.0)
-FD_UPPER = (0.25, 0.60, 0.5, 0.5, 2.0, 3.0)
+FD_LOWER, FD_UPPER = FD_DOMAIN
 ID_INPUTS = ("x", "y", "xdot", "ydot", "x_d", "y_d")
-ID_LOWER = (-0.25, 0.10, -0.5, -0.5, -0.20, 0.15)
-ID_UPPER = (0.25, 0.60, 0.5, 0.5, 0.20, 0.55)
+ID_LOWER, ID_UPPER = ID_DOMAIN
 
 #: Rows of the per-sample record a move returns (shape (11, n_steps)).
 REC = {"input": slice(0, 6), "xdd": slice(6, 8), "xdd_hat": slice(8, 10), "rate": 10}

@@ -1082,3 +1082,81 @@ def critical_curl_gain(arm_params=None, hand=(0.0, 0.35), speed=0.0, directions=
         found[key] = None if hit is None else float(hit)
     return CriticalGain(found["positive"], found["negative"], float(limit), float(speed),
                         (float(hand[0]), float(hand[1])), float(step))
+
+
+@dataclass(frozen=True)
+class LearningLoopLimit:
+    """Largest stable feedback-error step size of the 5 ms learning loop.
+
+    Attributes
+    ----------
+    alpha_limit : float
+        Step size at which the loop's spectral radius reaches 1 (None if stable up to
+        ``alpha_max``).
+    g_norm2 : float
+        Squared norm of the inverse model's activation vector used.
+    spectral_radius : dict
+        Spectral radius at a few step sizes, ``{alpha: rho}``.
+    """
+
+    alpha_limit: float | None
+    g_norm2: float
+    spectral_radius: dict
+
+    def to_dict(self):
+        """JSON-safe form."""
+        return {"alpha_limit": self.alpha_limit, "g_norm2": self.g_norm2,
+                "spectral_radius": {str(k): v for k, v in self.spectral_radius.items()}}
+
+
+def feedback_error_step_limit(g_norm2, arm_params=None, posture_q=(0.0, 1.5), b_c=0.0,
+                              dt=0.005, alpha_max=1.0, probes=(0.01, 0.02, 0.05, 0.1)):
+    """Stability limit of feedback-error learning (7.7) as a discrete integral loop.
+
+    Every ``dt`` the inverse model's weights move by ``alpha u~ g^T``, so its output moves
+    by ``alpha ||g||^2 u~`` with ``u~ ~ theta_d - theta`` (7.7); the arm then evolves for
+    ``dt`` under the new equilibrium command. Linearising the arm about ``posture_q``
+    (:func:`arm_linearisation`, zero-order hold over ``dt``) gives the loop
+    ``[s; u]_{k+1} = [[Ad - a Bd C, Bd], [-a C, I]] [s; u]_k`` with ``a = alpha ||g||^2``
+    and ``C`` the joint-angle rows; the limit is the ``alpha`` where its spectral radius
+    reaches 1 (bisection).
+
+    Parameters
+    ----------
+    g_norm2 : float
+        ``||g||^2`` of the inverse model at a representative input.
+    arm_params : ArmParams, optional
+        The arm.
+    posture_q : array-like
+        Joint angles of the linearisation.
+    b_c : float
+        Curl-field strength.
+    dt : float
+        Learning interval [s].
+    alpha_max : float
+        Upper end of the search.
+    probes : tuple of float
+        Step sizes at which the spectral radius is reported.
+    """
+    from scipy.linalg import expm
+    sys = arm_linearisation(arm_params, posture_q, b_c=b_c)
+    A, B = np.asarray(sys.A), np.asarray(sys.B)
+    M = np.zeros((6, 6))
+    M[:4, :4], M[:4, 4:] = A, B
+    E = expm(M * dt)
+    Ad, Bd = E[:4, :4], E[:4, 4:]
+    C = np.hstack([np.eye(2), np.zeros((2, 2))])
+
+    def rho(alpha):
+        a = alpha * g_norm2
+        L = np.block([[Ad - a * Bd @ C, Bd], [-a * C, np.eye(2)]])
+        return float(np.max(np.abs(np.linalg.eigvals(L))))
+
+    probe = {float(a): rho(a) for a in probes}
+    if rho(alpha_max) < 1:
+        return LearningLoopLimit(None, float(g_norm2), probe)
+    lo, hi = 0.0, alpha_max
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if rho(mid) < 1 else (lo, mid)
+    return LearningLoopLimit(hi, float(g_norm2), probe)

@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from .controller import Controller, ControllerParams, Module
-from .params import FD_DOMAIN, ID_DOMAIN, TargetParams, check_finite
-from .rbf import Grid, RBFNet
+from .dynamics import fd_grid, id_grid
+from .params import TargetParams, check_finite
+from .rbf import RBFNet
 from .simulate import rms_error
 from .trajectory import target_order, targets
 
@@ -25,8 +26,8 @@ __all__ = ["new_module", "TaskSpec", "train", "validate", "save_controller", "lo
 def new_module(fd_nodes=4, id_nodes=3, name=""):
     """An empty module (zero weights, section 7.4): forward net on D_fd with ``fd_nodes``
     centres per input (4 -> 4096 nodes), inverse net on D_id (3 -> 729 nodes)."""
-    fd = RBFNet(Grid(*FD_DOMAIN, (fd_nodes,) * 6), 2, name=f"fd{name}")
-    inv = RBFNet(Grid(*ID_DOMAIN, (id_nodes,) * 6), 2, name=f"id{name}")
+    fd = RBFNet(fd_grid(fd_nodes), 2, name=f"fd{name}")
+    inv = RBFNet(id_grid(id_nodes), 2, name=f"id{name}")
     return Module(fd, inv)
 
 

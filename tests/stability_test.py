@@ -289,3 +289,19 @@ def test_critical_curl_gain_at_rest_none_in_motion_finite():
     assert worst >= 0
     with pytest.raises(ValueError, match="speed must be >= 0"):
         st.critical_curl_gain(speed=-1.0)
+
+
+def test_feedback_error_step_limit_brackets_the_unit_circle():
+    from symmotor import Arm
+    from symmotor.stability import feedback_error_step_limit
+    q = Arm().ik([0.0, 0.35])
+    free = feedback_error_step_limit(4.2, posture_q=q, b_c=0.0, probes=())
+    curl = feedback_error_step_limit(4.2, posture_q=q, b_c=40.0, probes=())
+    assert 0 < curl.alpha_limit < free.alpha_limit < 1
+    lo = feedback_error_step_limit(4.2, posture_q=q, probes=(0.9 * free.alpha_limit,
+                                                            1.1 * free.alpha_limit))
+    rho = list(lo.spectral_radius.values())
+    assert rho[0] < 1 < rho[1]
+    # doubling ||g||^2 halves the step-size limit (the loop depends on alpha ||g||^2)
+    double = feedback_error_step_limit(8.4, posture_q=q, probes=())
+    assert double.alpha_limit == pytest.approx(free.alpha_limit / 2, rel=1e-9)

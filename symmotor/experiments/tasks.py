@@ -72,36 +72,72 @@ def _lambda_fig(history, title):
     return fig
 
 
+def _loop_limit(b_c, id_nodes=3):
+    """The feedback-error step-size limit from the linearised 5 ms loop at home."""
+    from ..arm import Arm
+    from ..stability import feedback_error_step_limit
+    from ..params import TargetParams
+    home = np.array(TargetParams().center)
+    g = np.asarray(new_module(2, id_nodes).id.activation_function(np.r_[home, 0, 0, home]))
+    return feedback_error_step_limit(float(g.ravel() @ g.ravel()),
+                                     posture_q=Arm().ik(home), b_c=b_c)
+
+
 @section("inverse_dynamics", title="Inverse dynamic model, preliminary (7.4.2, Fig. 7-12)",
          order=40)
 def inverse_dynamics(ctx):
-    """Feedback-error learning of one 729-node inverse model, alpha_id = 0.1, plain
-    boundary layer of 4 mm, ~150 passes over the 8 targets (1200 reaches)."""
+    """Feedback-error learning of one 729-node inverse model with a plain 4 mm boundary
+    layer, ~150 passes over the 8 targets (1200 reaches): first with the thesis's
+    alpha_id = 0.1, then with a step chosen from the linearised loop's limit."""
     t0 = time.time()
     ik = _ik_model(ctx)
-    fd_n, id_n = _sizes(ctx)
-    params = ControllerParams(alpha_id=0.1, alpha_fd=0.0, ramp_id=0.0)
-    ctrl = Controller([new_module(3, id_n)], ik=ik, params=params, strategy="fixed",
-                      lam=[1.0], sig2=[1.0])
-    spec = TaskSpec("inverse_dynamics", b_c=0.0, moves=_moves(ctx, 1200), seed=ctx.seed,
-                    record_every=_record_every(ctx))
-    hist = train(ctrl, spec, progress=ctx.progress)
-    val = validate(ctrl, b_c=0.0)
-    ctrl.modules[0].id.save(ctx.out / "models" / "id_preliminary.npz", alpha_id=0.1)
-    ctx.row("preliminary inverse model RMS x [mm]", THESIS["inverse_dynamics"]["x"],
-            val["rms_mm"]["x"])
-    ctx.row("preliminary inverse model RMS y [mm]", THESIS["inverse_dynamics"]["y"],
-            val["rms_mm"]["y"])
-    ctx.savefig(_paths_fig(val["x"], val["xd"], "Fig. 7-12: after preliminary ID training"),
-                "fig7-12_inverse_dynamics", "Fig. 7-12: hand paths with the 4 mm band "
-                "(dotted) after feedback-error training, learning frozen.")
-    ctx.note("RMS over the 8 targets with learning frozen after training; learned inverse "
-             "kinematic model (section 7.3); the "
-             "arm integrated by RK4 with the inverse model in the loop at every stage.")
-    return {"rms_mm": {"x": val["rms_mm"]["x"], "y": val["rms_mm"]["y"]},
-            "moves": spec.n_sets * 8, "alpha_id": 0.1,
-            "training_rms_mm": [r[1] * 1e3 for r in hist["recorded"]],
-            "sim_s": hist["sim_s"], "wall_s": time.time() - t0}
+    limit = _loop_limit(0.0)
+    chosen = 0.01 if limit.alpha_limit is None else round(0.5 * limit.alpha_limit, 3)
+    runs, sim_s = {}, 0.0
+    for alpha in (0.1, chosen):
+        params = ControllerParams(alpha_id=alpha, alpha_fd=0.0, ramp_id=0.0)
+        ctrl = Controller([new_module(2, 3)], ik=ik, params=params, strategy="fixed",
+                          lam=[1.0], sig2=[1.0])
+        spec = TaskSpec("inverse_dynamics", b_c=0.0, moves=_moves(ctx, 1200),
+                        seed=ctx.seed, record_every=_record_every(ctx))
+        try:
+            hist = train(ctrl, spec, progress=ctx.progress)
+        except FloatingPointError as exc:
+            runs[alpha] = {"diverged": str(exc)}
+            ctx.log(f"alpha_id={alpha} diverged: {exc}")
+            continue
+        sim_s += hist["sim_s"]
+        val = validate(ctrl, b_c=0.0)
+        runs[alpha] = {"rms_mm": {"x": val["rms_mm"]["x"], "y": val["rms_mm"]["y"]},
+                       "training_rms_mm": [r[1] * 1e3 for r in hist["recorded"]],
+                       "moves": spec.n_sets * 8}
+        if alpha == chosen:
+            ctrl.modules[0].id.save(ctx.out / "models" / "id_preliminary.npz",
+                                    alpha_id=alpha)
+            ctx.savefig(_paths_fig(val["x"], val["xd"],
+                                   f"Fig. 7-12: after preliminary training, alpha_id={alpha}"),
+                        "fig7-12_inverse_dynamics", "Fig. 7-12: hand paths with the 4 mm "
+                        "band (dotted) after feedback-error training, learning frozen.")
+    thesis_run = runs[0.1]
+    ctx.row("feedback-error step limit alpha_id, no field / curl 40 (linearised loop)", "-",
+            f"{limit.alpha_limit:.3g} / {_loop_limit(40.0).alpha_limit:.3g}")
+    ctx.row("preliminary inverse model, thesis alpha_id = 0.1", "3.02 / 1.81 mm",
+            "diverged" if "diverged" in thesis_run else
+            "{x:.3g} / {y:.3g} mm".format(**thesis_run["rms_mm"]))
+    for k in ("x", "y"):
+        ctx.row(f"preliminary inverse model RMS {k}, alpha_id = {chosen} [mm]",
+                THESIS["inverse_dynamics"][k], runs[chosen]["rms_mm"][k])
+    ctx.note(f"The 5 ms feedback-error loop is an integral controller with gain "
+             f"alpha ||g||^2 per step (||g||^2 = {limit.g_norm2:.2f} at home); linearised "
+             f"about the home posture it loses stability at alpha_id = "
+             f"{limit.alpha_limit:.3g} without field (SPEC pitfalls). The thesis's 0.1 is "
+             f"run as printed and reported; the reported reproduction uses half the limit, "
+             f"{chosen}. RMS over the 8 targets with learning frozen; learned inverse "
+             "kinematic model (section 7.3); the inverse model in the loop at every RK4 "
+             "stage.")
+    return {"rms_mm": runs[chosen]["rms_mm"], "moves": runs[chosen]["moves"],
+            "alpha_id": chosen, "alpha_limit": limit.to_dict(),
+            "thesis_alpha_0.1": thesis_run, "sim_s": sim_s, "wall_s": time.time() - t0}
 
 
 #: Forward-model step used in the tasks. The thesis's alpha_fd = 0.2 is, in this
