@@ -304,8 +304,16 @@ class Controller:
         diag)
         with ``diag`` of shape (10 + n, n_steps). The step is called in an unrolled MX
         graph, so generated code reuses its buffers instead of storing every intermediate
-        weight matrix; compiled (cached) unless ``jit=False``."""
+        weight matrix; compiled (cached) unless ``jit=False``. ``jit="kernel"`` returns
+        a callable with the same inputs and outputs that runs the step in one C loop with
+        the weights updated in place (:class:`symmotor.codegen.InplaceKernel`, built from
+        :meth:`step_function`; identical results, falls back to ``jit=False`` without a
+        compiler)."""
         key = ("move", jit)
+        if jit == "kernel" and key not in self._fns:
+            from .codegen import inplace_kernel
+            kernel = inplace_kernel(self.step_function(), self.move.dt, self.move.n_steps)
+            self._fns[key] = kernel if kernel is not None else self.move_function(jit=False)
         if key not in self._fns:
             step = self.step_function()
             s, Ws, Vs, lam, sig2, z, Wk = self._symbols()
