@@ -114,3 +114,59 @@ def task3_stable(ctx):
              "of the gating. Context cue (cued strategy only): 0 without field, 1 in the "
              "curl field.")
     return res
+
+
+#: Blocks of the alternating-context schedule: (label, field strength, cue).
+BLOCKS = (("null", 0.0, 0.0), ("curl", 40.0, 1.0), ("null", 0.0, 0.0), ("curl", 40.0, 1.0),
+          ("half", 20.0, 0.5), ("null", 0.0, 0.0))
+
+
+@section("alternating", title="Alternating contexts after task 3 (issue 7)", order=57)
+def alternating(ctx):
+    """Blocks of reaches switching between the null and curl fields (and the half-strength
+    field of task 4) with learning on, from the task-3 modules of each strategy."""
+    t0 = time.time()
+    chosen = ctx.options.get("strategy")
+    names = [chosen] if chosen else [STRATEGIES[0], "softmax"]
+    block_moves = 16 if ctx.quick else 48
+    out = {"blocks": [b[0] for b in BLOCKS], "block_moves": block_moves, "strategies": {}}
+    for name in names:
+        ctrl, *_ = _train_task3(ctx, name)
+        before = {"module1_context1": validate(ctrl, 0.0, only=0)["rms_mm"]["total"],
+                  "module2_context2": validate(ctrl, 40.0, only=1)["rms_mm"]["total"]}
+        lam_t, first, last = [], [], []
+        for k, (label, b_c, cue) in enumerate(BLOCKS):
+            spec = TaskSpec(f"alt_{k}", b_c=b_c, moves=block_moves, seed=ctx.seed + 10 + k,
+                            record_every=1, cue=cue)
+            hist = train(ctrl, spec)
+            lam_t += hist["lambda_history"]
+            first.append(1e3 * hist["recorded"][0][1])
+            last.append(1e3 * hist["recorded"][-1][1])
+        after = {"module1_context1": validate(ctrl, 0.0, only=0)["rms_mm"]["total"],
+                 "module2_context2": validate(ctrl, 40.0, only=1)["rms_mm"]["total"]}
+        out["strategies"][name] = {"first_set_rms_mm": first, "last_set_rms_mm": last,
+                                   "lambda_history": lam_t, "validation_before": before,
+                                   "validation_after": after}
+        fig, ax = plt.subplots(figsize=(7, 3))
+        h = np.asarray(lam_t)
+        ax.plot(np.arange(1, len(h) + 1) * 8, h[:, 0], label="lambda_1 (module 1)")
+        sets = block_moves // 8
+        for k, (label, _, _) in enumerate(BLOCKS):
+            ax.axvspan(k * sets * 8, (k + 1) * sets * 8, color=f"C{k % 3 + 2}", alpha=0.08)
+            ax.text((k + 0.5) * sets * 8, 1.03, label, ha="center", fontsize=8)
+        ax.set_ylim(-0.02, 1.1)
+        ax.set_xlabel("moves")
+        ax.set_ylabel("responsibility")
+        ax.set_title(f"alternating contexts, {name} gating")
+        ctx.savefig(fig, f"alternating_{name}", f"Responsibility of module 1 over blocks of "
+                    f"{block_moves} reaches, {name} gating.")
+        for k, (label, _, _) in enumerate(BLOCKS):
+            ctx.row(f"alternating [{name}] block {k + 1} ({label}) first / last set RMS [mm]",
+                    "-", f"{first[k]:.3g} / {last[k]:.3g}")
+        for key in before:
+            ctx.row(f"alternating [{name}] {key} before / after [mm]", "-",
+                    f"{before[key]:.3g} / {after[key]:.3g}")
+    ctx.note("Savings: the first set of each re-exposure against the first exposure; "
+             "retention: each module alone in its own context before and after all blocks.")
+    out["wall_s"] = time.time() - t0
+    return out
