@@ -50,9 +50,9 @@ def _evaluate(ctrl):
         out["lambda"][key] = v["lambda_mean"]
         out["winner"][key] = win + 1
         out["validation_rms_mm"][key] = validate(ctrl, b_c, only=win)["rms_mm"]["total"]
-        fp = lambda_fixed_point(ctrl, b_c, cue, lam0=v["lambda_mean"] if False else None,
-                                max_cycles=12)
-        out["stability"][key] = fp
+        # From the controller's final training state: context 2 starts where it was
+        # trained, context 1 must switch.
+        out["stability"][key] = lambda_fixed_point(ctrl, b_c, cue, max_cycles=12)
     stab = out["stability"]
     partitioned = (out["winner"]["context1"] != out["winner"]["context2"]
                    and min(max(stab[k]["lambda"]) for k in stab) >= 0.9)
