@@ -359,7 +359,9 @@ class Controller:
         ``u``, ``lam`` (each (n_steps, k)).
         """
         from .arm import Arm
-        arm = Arm(self.arm_params)
+        if "arm" not in self._fns:  # building Arm's Functions costs ~5 ms: once
+            self._fns["arm"] = Arm(self.arm_params)
+        arm = self._fns["arm"]
         arm.check_reach(np.vstack([start, goal]))
         s0 = np.r_[arm.ik(start), 0.0, 0.0]
         Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
