@@ -29,6 +29,31 @@ def _reproduce(args):
     return 0
 
 
+def _json_default(o):
+    import numpy as np
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, (np.floating, np.ndarray)):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _bench(args):
+    import json
+    from .bench import run_benchmark, summary
+    res = run_benchmark(quick=args.quick, task1=args.task1, models_dir=args.models)
+    text = json.dumps(res, indent=2, default=_json_default)
+    if args.out:
+        from .report import write_atomic
+        write_atomic(args.out, text + "\n")
+        print(f"wrote {args.out}", file=sys.stderr)
+    if args.json:
+        sys.stdout.write(text + "\n")
+    else:
+        print(summary(res))
+    return 0
+
+
 def main(argv=None):
     """Entry point of the ``symmotor`` console script."""
     parser = argparse.ArgumentParser(prog="symmotor", description=__doc__)
@@ -45,6 +70,19 @@ def main(argv=None):
     rep.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="section option, e.g. strategy=bayes (repeatable)")
     rep.set_defaults(func=_reproduce)
+    ben = sub.add_parser("bench", help="time the compiled controller against numpy and "
+                         "the distal teacher's gradient (thesis scale)")
+    ben.add_argument("--json", action="store_true",
+                     help="print the benchmark JSON on stdout and nothing else")
+    ben.add_argument("--quick", action="store_true",
+                     help="small nets and short reaches (seconds, for tests)")
+    ben.add_argument("--task1", action="store_true",
+                     help="also run task 1 with the distal teacher beside feedback-error "
+                          "learning (minutes)")
+    ben.add_argument("--models", default="out/models",
+                     help="kinematic nets for --task1 (default: out/models)")
+    ben.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
+    ben.set_defaults(func=_bench)
     sub.add_parser("sections", help="list the reproduce sections").set_defaults(
         func=_list_sections)
     args = parser.parse_args(argv)

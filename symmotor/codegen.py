@@ -46,7 +46,7 @@ __all__ = ["compiled", "cache_dir", "jit_available", "tuned_helpers", "InplaceKe
            "inplace_kernel"]
 
 #: Version tag of the helper rewrite and the kernel driver (part of every cache key).
-HELPERS_VERSION = "helpers-1"
+HELPERS_VERSION = "helpers-2"
 
 
 def cache_dir():
@@ -148,6 +148,41 @@ _MTIMES_DENSE = r"""void casadi_mtimes_dense(const casadi_real* x, casadi_int nr
   }
 }"""
 
+_KRON_DENSE = r"""void casadi_kron_dense(const casadi_real* a, casadi_int mA, casadi_int nA,
+                       const casadi_real* b, casadi_int mB, casadi_int nB,
+                       casadi_real* r) {
+  /* symmotor: CasADi's products in CasADi's order; vectors with 2-4 rows unrolled. */
+  casadi_int j, s, i, rr, k;
+  casadi_real a_val, b0, b1, b2, b3;
+  if (nA == 1 && nB == 1 && mB >= 2 && mB <= 4) {
+    b0 = b[0]; b1 = b[1]; b2 = mB > 2 ? b[2] : 0; b3 = mB > 3 ? b[3] : 0;
+    if (mB == 2) {
+      for (i=0; i<mA; ++i) { a_val = a[i]; r[0] = a_val * b0; r[1] = a_val * b1; r += 2; }
+    } else if (mB == 3) {
+      for (i=0; i<mA; ++i) {
+        a_val = a[i]; r[0] = a_val * b0; r[1] = a_val * b1; r[2] = a_val * b2; r += 3;
+      }
+    } else {
+      for (i=0; i<mA; ++i) {
+        a_val = a[i]; r[0] = a_val * b0; r[1] = a_val * b1; r[2] = a_val * b2;
+        r[3] = a_val * b3; r += 4;
+      }
+    }
+    return;
+  }
+  k = 0;
+  for (j=0; j<nA; ++j) {
+    for (s=0; s<nB; ++s) {
+      for (i=0; i<mA; ++i) {
+        a_val = a[j*mA + i];
+        for (rr=0; rr<mB; ++rr) {
+          r[k++] = a_val * b[s*mB + rr];
+        }
+      }
+    }
+  }
+}"""
+
 _COPY = r"""void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
   /* symmotor: memmove/memset, same values. */
   if (y && n > 0) {
@@ -190,7 +225,7 @@ def tuned_helpers(src):
     """
     out = src
     for name, body in (("casadi_mtimes_dense", _MTIMES_DENSE), ("casadi_copy", _COPY),
-                       ("casadi_clear", _CLEAR)):
+                       ("casadi_clear", _CLEAR), ("casadi_kron_dense", _KRON_DENSE)):
         out = _replace_c_function(out, name, body)
     if out != src:
         out = "#include <string.h>\n" + out
@@ -261,7 +296,7 @@ class InplaceKernel:
     """
 
     def __init__(self, step: ca.Function, h, n_steps, t_name="t",
-                 flags=("-O2", "-ffp-contract=off"), verbose=False):
+                 flags=("-O2", "-ffp-contract=off", "-fvect-cost-model=dynamic"), verbose=False):
         self.step, self.h, self.n_steps = step, float(h), int(n_steps)
         names_in, names_out = step.name_in(), step.name_out()
         if t_name not in names_in or step.numel_in(names_in.index(t_name)) != 1:
@@ -402,12 +437,28 @@ class InplaceKernel:
             m, n = step.size1_out(k), step.size2_out(k)
             a(f"    rate = tmp[{tmp[('rate', k)]}]; c = tmp + {tmp[('c', k)]}; "
               f"g = tmp + {tmp[('g', k)]}; W = x[{slot[i]}];")
-            a(f"    for (r = 0; r < {m} && c[r] == 0; ++r) {{}}")
-            a(f"    if (r < {m}) {{")
-            a(f"      for (i = 0; i < {n}; ++i) for (r = 0; r < {m}; ++r) "
-              f"W[r + i * {m}] += rate * (c[r] * g[i]);")
-            a(f"      ++applied[{j}];")
-            a("    }")
+            if m <= 4:  # factors in registers: W cannot alias them, the loop vectorises
+                cs = [f"c{r}" for r in range(m)]
+                a("    {")
+                a("      const casadi_real " + ", ".join(f"{v} = c[{r}]" for r, v in
+                                                      enumerate(cs)) + ";")
+                a("      if (" + " || ".join(f"{v} != 0" for v in cs) + ") {")
+                a("        casadi_real* __restrict Wr = W;")
+                a("        const casadi_real* __restrict gr = g;")
+                a(f"        for (i = 0; i < {n}; ++i) {{")
+                for r, v in enumerate(cs):
+                    a(f"          Wr[{r} + i * {m}] += rate * ({v} * gr[i]);")
+                a("        }")
+                a(f"        ++applied[{j}];")
+                a("      }")
+                a("    }")
+            else:
+                a(f"    for (r = 0; r < {m} && c[r] == 0; ++r) {{}}")
+                a(f"    if (r < {m}) {{")
+                a(f"      for (i = 0; i < {n}; ++i) for (r = 0; r < {m}; ++r) "
+                  f"W[r + i * {m}] += rate * (c[r] * g[i]);")
+                a(f"      ++applied[{j}];")
+                a("    }")
         for i in range(n_in):
             a(f"    arg[{i}] = {in_ptr(i)};")
         in_place = {k for _, k in self.weights}
