@@ -29,7 +29,11 @@ from .params import ArmParams, MoveParams, check_finite, check_positive
 from .rbf import RBFNet, online_update, step_size
 from .trajectory import min_jerk_expr
 
-__all__ = ["ControllerParams", "Module", "Controller", "HYPER"]
+__all__ = ["ControllerParams", "Module", "Controller", "HYPER", "N_DIAG"]
+
+#: Rows of the per-step diagnostics: x (2), x_d (2), xdd (2), xdd_hat (2), u (2), xdot (2);
+#: the responsibilities follow.
+N_DIAG = 12
 
 #: Order of the run-time hyper-parameter vector passed into the compiled step.
 HYPER = ("alpha_id", "alpha_fd", "tol_id", "ramp_id", "tol_fd", "ramp_fd", "gate_on", "b_c",
@@ -205,7 +209,7 @@ class Controller:
         (7.7, 8.4), or the distal teacher (7.6) by reverse AD through the forward models
         when ``params.id_rule == "distal"``), the gated forward rule (5.10, 8.7) and the
         gating strategy's rates (5.4-5.6; ``z`` is its own state), all as per-second rates whose Euler step over
-        ``dt`` is the thesis's 5 ms update, and diagnostics ``[x, x_d, xdd, xdd_hat, u, sq_err]``
+        ``dt`` is the thesis's 5 ms update, and diagnostics ``[x, x_d, xdd, xdd_hat, u, xdot, sq_err]``
         (``sq_err``: each module's squared prediction error).
         ``xdd_d`` is the desired hand acceleration (used by the distal teacher only).
         """
@@ -239,7 +243,7 @@ class Controller:
             e = xdd - (blended if fd_error == "blended" else est[i])
             r_fd = step_size(ca.norm_2(e), h["alpha_fd"], h["tol_fd"] / li, h["ramp_fd"])
             dV.append((gain[i] * r_fd / dt * e, g_fd[i]))
-        diag = ca.vertcat(x, xd, xdd, blended, u)
+        diag = ca.vertcat(x, xd, xdd, blended, u, xdot)
         return dW, dV, h["gate_on"] * dlam, dsig2, h["gate_on"] * dz, ca.vertcat(diag, sq_err)
 
     # -- compiled functions ---------------------------------------------------------------
@@ -271,7 +275,7 @@ class Controller:
         Vs2 = [online_update(V, g, c, dt) for V, (c, g) in zip(Vs, dV)]
         # The strategy's own 5 ms update of lambda and z (an Euler step of the rates
         # unless it needs a simplex-preserving form); sigma^2 by Euler as in (5.6).
-        sq_err = diag[10:]
+        sq_err = diag[N_DIAG:]
         lam_s, _, z_s = self.strategy.step(lam, sig2, sq_err, z, hyper[HYPER.index("cue")],
                                            cp.gating, dt)
         on = hyper[HYPER.index("gate_on")]
@@ -290,7 +294,7 @@ class Controller:
             k4 = f(sk + h * k3, tk + h)
             sk = sk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         ins = [s, *Ws, *Vs, lam, sig2, z, t, target, Wk, hyper]
-        outs = [sk, *Ws2, *Vs2, lam2, sig2_2, z2, ca.vertcat(diag[:10], lam)]
+        outs = [sk, *Ws2, *Vs2, lam2, sig2_2, z2, ca.vertcat(diag[:N_DIAG], lam)]
         names_in = ["s", *[f"W{i}" for i in range(self.n)], *[f"V{i}" for i in range(self.n)],
                     "lam", "sig2", "z", "t", "target", "Wk", "hyper"]
         names_out = [n + "_next" for n in names_in[:4 + 2 * self.n]] + ["diag"]
@@ -302,7 +306,7 @@ class Controller:
         """One whole reach (``move.n_steps`` steps from t = 0) as one Function:
         (s0, W..., V..., lam, sig2, z, target, Wk, hyper) -> (s, W..., V..., lam, sig2, z,
         diag)
-        with ``diag`` of shape (10 + n, n_steps). The step is called in an unrolled MX
+        with ``diag`` of shape (N_DIAG + n, n_steps). The step is called in an unrolled MX
         graph, so generated code reuses its buffers instead of storing every intermediate
         weight matrix; compiled (cached) unless ``jit=False``. ``jit="kernel"`` returns
         a callable with the same inputs and outputs that runs the step in one C loop with
@@ -355,8 +359,10 @@ class Controller:
 
         ``learn`` switches weight learning, ``gate`` the responsibility dynamics (default:
         as ``learn``), ``cue`` is the context cue. Updates the modules' weights, ``lam``,
-        ``sig2`` and ``z`` in place (those that evolve) and returns a dict of per-step arrays: ``t``, ``x``, ``xd``, ``xdd``, ``xdd_hat``,
-        ``u``, ``lam`` (each (n_steps, k)).
+        ``sig2`` and ``z`` in place (those that evolve) and returns a dict of per-step
+        arrays: ``t``, ``x``, ``xd``, ``xdd``, ``xdd_hat``, ``u``, ``xdot``, ``lam`` (each
+        (n_steps, k)). Network inputs that leave their
+        domain are counted in each net's ``stats`` (never clipped).
         """
         from .arm import Arm
         if "arm" not in self._fns:  # building Arm's Functions costs ~5 ms: once
@@ -385,6 +391,13 @@ class Controller:
             self.lam, self.sig2 = out[1 + 2 * n].ravel(), out[2 + 2 * n].ravel()
             self.z = out[3 + 2 * n].ravel()
         d = diag.T
+        x, xdot = d[:, 0:2], d[:, 10:12]
+        for m in self.modules:   # inputs outside a network's domain: counted, not clipped
+            m.id.stats.record(m.id.grid, np.hstack([x, xdot, d[:, 2:4]]))
+            m.fd.stats.record(m.fd.grid, np.hstack([x, xdot, d[:, 8:10]]))
+        if self.ik is not None:
+            self.ik.stats.record(self.ik.grid, np.vstack([x, d[:, 2:4]]))
         t = np.arange(self.move.n_steps) * self.move.dt
         return {"t": t, "x": d[:, 0:2], "xd": d[:, 2:4], "xdd": d[:, 4:6],
-                "xdd_hat": d[:, 6:8], "u": d[:, 8:10], "lam": d[:, 10:]}
+                "xdd_hat": d[:, 6:8], "u": d[:, 8:10], "xdot": d[:, 10:12],
+                "lam": d[:, N_DIAG:]}

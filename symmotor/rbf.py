@@ -133,16 +133,21 @@ class Grid:
             g = g1 if g is None else ca.kron(g, g1)
         return g
 
-    def outside(self, u):
+    def outside(self, u, rtol=1e-9):
         """Boolean mask of the rows of ``u`` that lie outside the box.
 
         Parameters
         ----------
         u : array-like
             Inputs (N, n_in) or one input (n_in,).
+        rtol : float
+            Slack as a fraction of each input's range, so that a point on an edge up to
+            rounding (a target on the boundary of D_id) counts as inside.
         """
         u = np.atleast_2d(u)
-        return np.any((u < np.array(self.lower)) | (u > np.array(self.upper)), axis=1)
+        lo, hi = np.array(self.lower), np.array(self.upper)
+        slack = rtol * (hi - lo)
+        return np.any((u < lo - slack) | (u > hi + slack), axis=1)
 
     def to_dict(self):
         """JSON-safe description (the constructor's keywords)."""

@@ -24,10 +24,22 @@ THESIS = {
 }
 
 
+#: Hand region the controller's kinematic nets are trained on [m]: the workspace of
+#: section 7.3 widened by 2 cm below and 1 cm at the sides and top, within reach. Trained
+#: on the thesis's workspace only, the 7x7 inverse net extrapolates below y ~ 0.13 m with
+#: a Jacobian of the wrong sign (eigenvalue ~ -2 of d psi_k/dx (dL^-1/dx)^-1 at (0, 0.12)),
+#: so the feedback error (7.7) pushes a hand that overshoots target 5 (y = 0.15) further
+#: out and the curl-field task runs away. The kinematics section keeps the thesis's region.
+CONTROLLER_WORKSPACE = ((-0.22, 0.12), (0.22, 0.56))
+
+
 def _ik_model(ctx):
-    """The learned inverse kinematic net of section 7.3 (trained or loaded)."""
+    """The learned inverse kinematic net (section 7.3) used by the controller, trained on
+    :data:`CONTROLLER_WORKSPACE` (or loaded)."""
     from ..kinematics import KinematicParams, load_or_train
-    return load_or_train(ctx.out / "models", KinematicParams(seed=ctx.seed), quick=ctx.quick,
+    kp = KinematicParams(seed=ctx.seed, workspace_lower=CONTROLLER_WORKSPACE[0],
+                         workspace_upper=CONTROLLER_WORKSPACE[1])
+    return load_or_train(ctx.out / "models" / "controller", kp, quick=ctx.quick,
                          progress=ctx.progress)[1]
 
 
@@ -176,7 +188,10 @@ def _task_result(ctx, name, spec, hist, wall, ctrl, validation):
            "rms_mm": {"total": 1e3 * last[1], "x": 1e3 * last[2], "y": 1e3 * last[3]},
            "lambda_final": ctrl.lam.tolist(), "sigma2_final": ctrl.sig2.tolist(),
            "lambda_history": hist["lambda_history"],
-           "validation_rms_mm": validation, "wall_s": wall, "sim_s": hist["sim_s"]}
+           "validation_rms_mm": validation, "wall_s": wall, "sim_s": hist["sim_s"],
+           "outside_domain": {f"{kind}{i + 1}": getattr(m, kind).stats.to_dict()
+                              ["fraction_outside"] for i, m in enumerate(ctrl.modules)
+                              for kind in ("fd", "id")}}
     p = hist["paths"]
     fig_no = {"task1": "7-19", "task2": "7-20"}.get(name, "")
     ctx.savefig(_paths_fig(p["x"], p["xd"], f"{'Fig. ' + fig_no + ': ' if fig_no else ''}"
