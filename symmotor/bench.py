@@ -568,25 +568,30 @@ class _KernelController(Controller):
         return super().run_move(*args, jit=jit, **kw)
 
 
-def distal_task1(alphas=(1e-3, 1e-4, 1e-5, 1e-6, 1e-7), moves=648, search_moves=96,
+def distal_task1(alphas=(1e-5, 3e-6, 1e-6, 3e-7, 1e-7), moves=648, fd_pretrain_moves=648,
                  seed=0, models_dir="out/models", fd_nodes=4, id_nodes=3, quick=False):
     """Task 1 (one empty module, no field, 7.5.1) with the distal teacher (7.6) for the
-    inverse model, beside the same run with feedback-error learning (7.7).
+    inverse model, beside the same task with feedback-error learning (7.7).
 
-    The distal step size is chosen honestly: each of ``alphas`` is trained for
-    ``search_moves`` reaches and validated (learning frozen); the best that did not
-    diverge is trained for ``moves``. Setup as the ``task1`` section: learned inverse
-    kinematic net (``models_dir``, trained there if absent), forward step
-    ``TASK_ALPHA_FD``, fixed responsibility 1.
+    Setup as the ``task1`` section: learned inverse kinematic net (``models_dir``,
+    trained there if absent), forward step ``TASK_ALPHA_FD``, fixed responsibility 1,
+    reaches through the in-place kernel. The distal teacher needs a forward model to
+    differentiate, so (as 7.4 advises) the forward model is first trained for
+    ``fd_pretrain_moves`` reaches with the inverse model off (alpha_id = 0; this run's
+    validation is the untrained baseline); every candidate step size in ``alphas`` is
+    then trained for the full ``moves`` from that forward model and validated with
+    learning frozen, and the best one that did not diverge is reported. Feedback-error
+    learning does not use the forward model (with lambda fixed it is unaffected by it)
+    and runs the plain task 1 from an empty module.
 
     Parameters
     ----------
     alphas : tuple of float
         Candidate distal step sizes alpha_id.
     moves : int
-        Reaches of the final runs.
-    search_moves : int
-        Reaches of each step-size trial.
+        Reaches of each training run.
+    fd_pretrain_moves : int
+        Reaches of forward-model training before the distal runs.
     seed : int
         Seed of the target order and of the kinematic nets.
     models_dir : str or Path
@@ -601,38 +606,94 @@ def distal_task1(alphas=(1e-3, 1e-4, 1e-5, 1e-6, 1e-7), moves=648, search_moves=
     from .tasks import TaskSpec, train, validate
     ik = load_or_train(models_dir, KinematicParams(seed=seed), quick=quick)[1]
 
-    def run(rule, alpha, n_moves):
+    def make(rule, alpha):
         params = ControllerParams(alpha_fd=TASK_ALPHA_FD, alpha_id=alpha, id_rule=rule)
-        ctrl = _KernelController([new_module(fd_nodes, id_nodes)], ik=ik, params=params,
+        return _KernelController([new_module(fd_nodes, id_nodes)], ik=ik, params=params,
                                  strategy="fixed", lam=[1.0], sig2=[1.0])
-        spec = TaskSpec("task1", b_c=0.0, moves=n_moves, seed=seed, record_every=4)
+
+    def run(ctrl, label, n_moves, spec_seed):
+        spec = TaskSpec("task1", b_c=0.0, moves=n_moves, seed=spec_seed, record_every=4)
+        cp = ctrl.params
+        res = {"rule": cp.id_rule, "alpha_id": cp.alpha_id, "moves": spec.n_sets * 8}
         t0 = time.perf_counter()
         try:
             hist = train(ctrl, spec)
         except FloatingPointError as exc:
-            return {"rule": rule, "alpha_id": alpha, "diverged": str(exc)}
-        wall = time.perf_counter() - t0
+            res.update(diverged=str(exc), wall_s=time.perf_counter() - t0)
+            _log(f"task1 {label}: diverged")
+            return res
+        res["wall_s"] = time.perf_counter() - t0
+        res["sim_s"] = hist["sim_s"]
         val = validate(ctrl, b_c=0.0)["rms_mm"]
-        last = hist["recorded"][-1] if hist["recorded"] else [None, np.nan, np.nan, np.nan]
-        res = {"rule": rule, "alpha_id": alpha, "moves": spec.n_sets * 8,
-               "sim_s": hist["sim_s"], "wall_s": wall,
-               "training_rms_mm": {"total": 1e3 * last[1], "x": 1e3 * last[2],
-                                   "y": 1e3 * last[3]},
-               "validation_rms_mm": val}
-        _log(f"task1 {rule} alpha_id={alpha:g}, {res['moves']} moves: validation "
-             f"{val['total']:.2f} mm, {wall:.1f} s")
+        res["validation_rms_mm"] = {k: float(v) for k, v in val.items()}
+        res["training_rms_mm"] = [1e3 * r[1] for r in hist["recorded"]]
+        _log(f"task1 {label}, {res['moves']} moves: validation {val['total']:.2f} mm, "
+             f"{res['wall_s']:.1f} s")
         return res
 
-    trials = [run("distal", a, search_moves) for a in alphas]
-    ok = [t for t in trials if "diverged" not in t and np.isfinite(
-        t["validation_rms_mm"]["total"])]
+    feedback = run(make("feedback", ControllerParams().alpha_id), "feedback", moves, seed)
+    pre = make("distal", 0.0)
+    baseline = run(pre, "forward model only (alpha_id = 0)", fd_pretrain_moves, seed + 1)
+    trials = []
+    for a in alphas:
+        ctrl = make("distal", a)
+        ctrl.modules[0].fd.W, ctrl.sig2 = pre.modules[0].fd.W.copy(), pre.sig2.copy()
+        trials.append(run(ctrl, f"distal alpha_id={a:g}", moves, seed))
+    baseline["forward_jacobian_check"] = forward_jacobian_check(pre)
+    ok = [t for t in trials if "diverged" not in t]
     best = min(ok, key=lambda t: t["validation_rms_mm"]["total"]) if ok else None
-    return {"feedback": run("feedback", ControllerParams().alpha_id, moves),
-            "distal": run("distal", best["alpha_id"], moves) if best else None,
-            "distal_search": trials, "search_moves": search_moves,
-            "setup": "task 1: one empty module (4096/729 nodes), no field, learned IK net, "
-                     f"alpha_fd={TASK_ALPHA_FD}, fixed lambda=1; reaches through the "
-                     "in-place kernel"}
+    return {"feedback": feedback, "distal": best, "distal_trials": trials,
+            "untrained_inverse_model": baseline,
+            "setup": f"task 1: one module ({new_module(fd_nodes, id_nodes).fd.grid.n_nodes}"
+                     f"/{new_module(fd_nodes, id_nodes).id.grid.n_nodes} nodes), no field, "
+                     f"learned IK net, alpha_fd={TASK_ALPHA_FD}, fixed lambda=1; distal runs "
+                     f"from a forward model pre-trained {fd_pretrain_moves} reaches; reaches "
+                     "through the in-place kernel"}
+
+
+def forward_jacobian_check(ctrl, module=0, samples_per_move=9):
+    """How well a forward model's ``d xhat_dd / du`` matches the arm's ``J H^-1 K``
+    (the true sensitivity of the hand acceleration to the command, (4.3), (4.10)) along
+    the 8 centre-out reaches with learning frozen: the quantity the distal teacher (7.6)
+    back-propagates through.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        Controller whose module ``module`` holds the forward model.
+    module : int
+        Module index.
+    samples_per_move : int
+        States sampled along each reach.
+
+    Returns
+    -------
+    dict
+        Median and minimum cosine between the two 2 x 2 matrices (as vectors) and the
+        median ratio of their norms.
+    """
+    from .arm import Arm
+    arm = Arm(ctrl.arm_params)
+    m = ctrl.modules[module]
+    u = ca.SX.sym("u", 6)
+    jac = ca.Function("dxhat_du", [u], [ca.jacobian(m.fd.output(u, ca.DM(m.fd.W)), u)])
+    K = np.asarray(ctrl.arm_params.K, float)
+    cos, ratio, true = [], [], []
+    for g in targets():
+        r = ctrl.run_move(TargetParams().center, g, learn=False, jit=False)
+        xdot = np.gradient(r["x"], ctrl.move.dt, axis=0)
+        n = len(r["t"])
+        for k in np.linspace(n // 10, n - 1, samples_per_move).astype(int):
+            q = arm.ik(r["x"][k])
+            Jm = np.asarray(jac(np.r_[r["x"][k], xdot[k], r["u"][k]]))[:, 4:6]
+            Jt = arm.jacobian(q) @ np.linalg.solve(arm.inertia(q), K)
+            cos.append(float(np.sum(Jm * Jt) / (np.linalg.norm(Jm) * np.linalg.norm(Jt)
+                                                 + 1e-300)))
+            ratio.append(float(np.linalg.norm(Jm) / np.linalg.norm(Jt)))
+            true.append(float(np.linalg.norm(Jt)))
+    return {"cosine_median": float(np.median(cos)), "cosine_min": float(np.min(cos)),
+            "norm_ratio_median": float(np.median(ratio)),
+            "true_norm_median": float(np.median(true))}
 
 
 # -- driver -------------------------------------------------------------------------------
@@ -684,22 +745,25 @@ def run_benchmark(quick=False, task1=False, models_dir="out/models"):
         move = MoveParams(duration=0.2, sim_time=0.2)
         ctl = bench_controller(2, 2, moves=2, repeats=2, numpy_repeats=1, move=move,
                                other_paths=False)
+    else:
+        ctl = bench_controller()
+    ctl["peak_rss_mb"] = _peak_rss_mb()  # the process so far: the controller runs
+    if quick:
         distal = distal_costs(2, 2, batch=16, naive_batch=2, repeats=2)
         growth = cost_growth((2,), 2, moves=1, move=move, repeats=1)
     else:
-        ctl = bench_controller()
         distal = distal_costs()
         growth = cost_growth()
     details = ctl.pop("details")
-    ctl["peak_rss_mb"] = _peak_rss_mb()
+    details["process_peak_rss_mb"] = _peak_rss_mb()  # incl. the explicit Jacobians
     machine["load_average_end"] = list(os.getloadavg())
     out = {"controller": ctl, "distal": distal, "machine": machine, "growth": growth,
            "details": details, "quick": quick}
     if task1:
-        out["task1_distal"] = distal_task1(models_dir=models_dir, quick=quick,
-                                           moves=16 if quick else 648,
-                                           search_moves=8 if quick else 96)
-        out["controller"]["peak_rss_mb"] = _peak_rss_mb()
+        n = 16 if quick else 648
+        out["task1_distal"] = distal_task1(models_dir=models_dir, quick=quick, moves=n,
+                                           fd_pretrain_moves=n)
+        details["process_peak_rss_mb"] = _peak_rss_mb()
     return out
 
 
