@@ -70,6 +70,10 @@ class GatingParams:
         at half rate [s].
     cue_rate : float
         Learning rate of the cued responsibility predictor [1/s].
+    gate_power : float
+        Bayesian strategies gate learning by ``lam_i ** gate_power``: 1 is MOSAIC's
+        posterior gating; larger values approach hard (winner-take-all) EM, so a module
+        that is not responsible (lam ~ 0.03 under the switching prior) does not drift.
     """
 
     tau_lambda: float = 2.0
@@ -79,10 +83,11 @@ class GatingParams:
     switch_rate: float = 0.02
     usage_scale: float = 200.0
     cue_rate: float = 0.5
+    gate_power: float = 3.0
 
     def __post_init__(self):
         for name in ("tau_lambda", "tau_sigma", "variance_alpha", "kappa", "switch_rate",
-                     "usage_scale", "cue_rate"):
+                     "usage_scale", "cue_rate", "gate_power"):
             check_positive(name, getattr(self, name))
 
 
@@ -177,11 +182,16 @@ class Bayes(_Strategy):
     uniform switching prior (Haruno, Wolpert and Kawato 2001, MOSAIC, with the HMM prior
     made continuous; Wonham 1964). Each forward model learns from its own error
     (competitive learning), so a module that is not responsible is not pulled toward the
-    current context. Variances follow (5.6).
+    current context, and learning is gated by ``lam_i ** gate_power`` (a soft
+    winner-take-all). Variances follow (5.6).
     """
 
     name = "bayes"
     fd_error = "own"
+
+    def learning_gain(self, lam, z, p):
+        """Sharpened posterior gate ``lam ** gate_power``."""
+        return lam ** p.gate_power
 
     def prior(self, lam, z, cue, p):
         """Switching prior of the HMM filter: uniform."""
@@ -225,8 +235,8 @@ class Consolidating(Bayes):
         return lam
 
     def learning_gain(self, lam, z, p):
-        """Responsibility divided by the consolidation factor."""
-        return lam / (1 + z / p.usage_scale)
+        """The sharpened gate divided by the consolidation factor."""
+        return lam ** p.gate_power / (1 + z / p.usage_scale)
 
 
 @register
