@@ -7,7 +7,9 @@ every set, and a task resumes from its last checkpoint with the same result.
 """
 from __future__ import annotations
 
+import hashlib
 import json
+import sys
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -102,6 +104,19 @@ def load_controller(ctrl, path):
     return meta
 
 
+def _fingerprint(ctrl, spec, tp):
+    """Hash of everything that determines a training run: schedule, targets, controller
+    and gating constants, strategy, and the starting weights and gating state."""
+    h = hashlib.sha256()
+    h.update(repr((asdict(spec), tp, ctrl.params, ctrl.strategy.name, ctrl.move,
+                   ctrl.arm_params)).encode())
+    for arr in _state_arrays(ctrl).values():
+        h.update(np.ascontiguousarray(arr).tobytes())
+    if ctrl.ik is not None:
+        h.update(ctrl.ik.W.tobytes())
+    return h.hexdigest()[:16]
+
+
 def train(ctrl: Controller, spec: TaskSpec, checkpoint=None, progress=None,
           stop_after_sets=None, target_params=None):
     """Train ``ctrl`` on ``spec``'s schedule; returns the history.
@@ -113,7 +128,9 @@ def train(ctrl: Controller, spec: TaskSpec, checkpoint=None, progress=None,
     spec : TaskSpec
         Schedule.
     checkpoint : path, optional
-        ``.npz`` written after every set (atomic) and resumed from when present.
+        ``.npz`` written after every set (atomic) and resumed from when present and made
+        by the same run (a fingerprint of the schedule, constants and starting state);
+        otherwise training starts afresh and overwrites it.
     progress : callable, optional
         ``progress(iterable, total, label)`` wrapper (e.g. ``Context.progress``).
     stop_after_sets : int, optional
@@ -133,9 +150,15 @@ def train(ctrl: Controller, spec: TaskSpec, checkpoint=None, progress=None,
     order = target_order(spec.n_sets, spec.seed)
     hist = {"recorded": [], "lambda_history": [], "sets_done": 0, "sim_s": 0.0,
             "paths": None}
+    fp = _fingerprint(ctrl, spec, tp)
     if checkpoint is not None and Path(checkpoint).exists():
-        meta = load_controller(ctrl, checkpoint)
-        hist = meta["history"]
+        with np.load(checkpoint) as d:
+            stored = json.loads(str(d["meta"])).get("fingerprint")
+        if stored == fp:
+            hist = load_controller(ctrl, checkpoint)["history"]
+        elif progress is not None:
+            print(f"{checkpoint}: made with other settings or starting weights; "
+                  "training afresh", file=sys.stderr)
     start_set = hist["sets_done"]
     sets = range(start_set, spec.n_sets)
     if stop_after_sets is not None:
@@ -158,7 +181,8 @@ def train(ctrl: Controller, spec: TaskSpec, checkpoint=None, progress=None,
                              "order": order[8 * k: 8 * k + 8].tolist()}
         hist["sets_done"] = k + 1
         if checkpoint is not None:
-            save_controller(ctrl, checkpoint, history=hist, spec=asdict(spec))
+            save_controller(ctrl, checkpoint, history=hist, spec=asdict(spec),
+                            fingerprint=fp)
     return hist
 
 

@@ -50,3 +50,13 @@ def test_validation_with_one_module_alone_does_not_change_state():
     np.testing.assert_array_equal(c.lam, lam)
     assert v["lambda_mean"] == pytest.approx([0.0, 1.0])
     assert v["rms_mm"]["total"] > 0
+
+
+def test_checkpoint_from_other_settings_is_not_resumed(tmp_path):
+    ckpt = tmp_path / "t.npz"
+    spec = TaskSpec("t", moves=16, seed=3)
+    train(make(), spec, checkpoint=ckpt)
+    other = make()
+    other.lam = np.array([0.5, 0.5])            # a different starting state
+    h = train(other, spec, checkpoint=ckpt, stop_after_sets=1)
+    assert h["sets_done"] == 1                   # trained afresh, not loaded as finished
