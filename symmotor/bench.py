@@ -568,14 +568,15 @@ class _KernelController(Controller):
         return super().run_move(*args, jit=jit, **kw)
 
 
-def distal_task1(alphas=(1e-5, 3e-6, 1e-6, 3e-7, 1e-7), moves=648, fd_pretrain_moves=648,
-                 seed=0, models_dir="out/models", fd_nodes=4, id_nodes=3, quick=False):
+def distal_task1(alphas=(1e-5, 3e-6, 1e-6, 3e-7, 1e-7), moves=650, fd_pretrain_moves=650,
+                 seed=0, out_dir="out", fd_nodes=4, id_nodes=3, quick=False):
     """Task 1 (one empty module, no field, 7.5.1) with the distal teacher (7.6) for the
     inverse model, beside the same task with feedback-error learning (7.7).
 
-    Setup as the ``task1`` section: learned inverse kinematic net (``models_dir``,
-    trained there if absent), forward step ``TASK_ALPHA_FD``, fixed responsibility 1,
-    reaches through the in-place kernel. The distal teacher needs a forward model to
+    Setup as the ``task1`` section of ``symmotor reproduce`` (same schedule and seed,
+    its learned inverse kinematic net, loaded from ``out_dir`` or trained there, forward
+    step ``TASK_ALPHA_FD``, fixed responsibility 1), reaches through the in-place kernel
+    (bit-identical to the section's compiled moves). The distal teacher needs a forward model to
     differentiate, so (as 7.4 advises) the forward model is first trained for
     ``fd_pretrain_moves`` reaches with the inverse model off (alpha_id = 0; this run's
     validation is the untrained baseline); every candidate step size in ``alphas`` is
@@ -594,17 +595,19 @@ def distal_task1(alphas=(1e-5, 3e-6, 1e-6, 3e-7, 1e-7), moves=648, fd_pretrain_m
         Reaches of forward-model training before the distal runs.
     seed : int
         Seed of the target order and of the kinematic nets.
-    models_dir : str or Path
-        Folder of the kinematic nets.
+    out_dir : str or Path
+        Output folder of ``symmotor reproduce`` whose ``models/`` holds the kinematic
+        nets (trained there if absent).
     fd_nodes, id_nodes : int
         Centres per input of the dynamic nets.
     quick : bool
         Quick kinematic nets (for tests).
     """
-    from .experiments.tasks import TASK_ALPHA_FD
-    from .kinematics import KinematicParams, load_or_train
+    from pathlib import Path
+    from types import SimpleNamespace
+    from .experiments.tasks import TASK_ALPHA_FD, _ik_model
     from .tasks import TaskSpec, train, validate
-    ik = load_or_train(models_dir, KinematicParams(seed=seed), quick=quick)[1]
+    ik = _ik_model(SimpleNamespace(out=Path(out_dir), seed=seed, quick=quick, progress=None))
 
     def make(rule, alpha):
         params = ControllerParams(alpha_fd=TASK_ALPHA_FD, alpha_id=alpha, id_rule=rule)
@@ -727,7 +730,7 @@ def _peak_rss_mb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def run_benchmark(quick=False, task1=False, models_dir="out/models"):
+def run_benchmark(quick=False, task1=False, out_dir="out"):
     """All figures of ``symmotor bench`` as one JSON-serialisable dict.
 
     Parameters
@@ -737,8 +740,9 @@ def run_benchmark(quick=False, task1=False, models_dir="out/models"):
         thesis-scale ones.
     task1 : bool
         Also run :func:`distal_task1` (a few minutes).
-    models_dir : str or Path
-        Kinematic nets for ``task1``.
+    out_dir : str or Path
+        ``symmotor reproduce`` output folder holding (or receiving) the kinematic nets
+        used by ``task1``.
     """
     machine = machine_info()
     if quick:
@@ -760,8 +764,8 @@ def run_benchmark(quick=False, task1=False, models_dir="out/models"):
     out = {"controller": ctl, "distal": distal, "machine": machine, "growth": growth,
            "details": details, "quick": quick}
     if task1:
-        n = 16 if quick else 648
-        out["task1_distal"] = distal_task1(models_dir=models_dir, quick=quick, moves=n,
+        n = 16 if quick else 650
+        out["task1_distal"] = distal_task1(out_dir=out_dir, quick=quick, moves=n,
                                            fd_pretrain_moves=n)
         details["process_peak_rss_mb"] = _peak_rss_mb()
     return out

@@ -41,7 +41,7 @@ def _json_default(o):
 def _bench(args):
     import json
     from .bench import run_benchmark, summary
-    res = run_benchmark(quick=args.quick, task1=args.task1, models_dir=args.models)
+    res = run_benchmark(quick=args.quick, task1=args.task1, out_dir=args.reproduce_out)
     text = json.dumps(res, indent=2, default=_json_default)
     if args.out:
         from .report import write_atomic
@@ -79,8 +79,9 @@ def main(argv=None):
     ben.add_argument("--task1", action="store_true",
                      help="also run task 1 with the distal teacher beside feedback-error "
                           "learning (minutes)")
-    ben.add_argument("--models", default="out/models",
-                     help="kinematic nets for --task1 (default: out/models)")
+    ben.add_argument("--reproduce-out", default="out", metavar="DIR",
+                     help="reproduce output folder whose models/ hold (or receive) the "
+                          "kinematic nets for --task1 (default: out)")
     ben.add_argument("--out", metavar="FILE", help="also write the JSON to FILE")
     ben.set_defaults(func=_bench)
     sub.add_parser("sections", help="list the reproduce sections").set_defaults(
