@@ -508,7 +508,7 @@ def distal_costs(fd_nodes=4, id_nodes=3, batch=64, naive_batch=2, repeats=5, see
     return out
 
 
-def cost_growth(fd_sizes=(3, 4, 5), id_nodes=3, moves=2, move=None, repeats=3):
+def cost_growth(fd_sizes=(3, 4, 5), id_nodes=3, moves=4, move=None, repeats=7):
     """Controller and distal-gradient cost against the forward-net size.
 
     Parameters
