@@ -66,8 +66,12 @@ class GatingParams:
     switch_rate : float
         HMM context-switch rate q [1/s] (prior probability of a switch per second).
     usage_scale : float
-        Consolidation: responsibility-weighted seconds of use after which a module learns
-        at half rate [s].
+        Consolidation: seconds of competent use after which a module learns at half
+        rate [s].
+    competence_sq_err : float
+        Consolidation counts use as competent in proportion to
+        ``exp(-sq_err / (2 competence_sq_err))`` [m^2/s^4]: a module consolidates what it
+        already predicts well, not what it is still learning.
     cue_rate : float
         Learning rate of the cued responsibility predictor [1/s].
     gate_power : float
@@ -82,12 +86,13 @@ class GatingParams:
     kappa: float = 2.0
     switch_rate: float = 0.02
     usage_scale: float = 200.0
+    competence_sq_err: float = 0.5
     cue_rate: float = 0.5
     gate_power: float = 3.0
 
     def __post_init__(self):
         for name in ("tau_lambda", "tau_sigma", "variance_alpha", "kappa", "switch_rate",
-                     "usage_scale", "cue_rate", "gate_power"):
+                     "usage_scale", "competence_sq_err", "cue_rate", "gate_power"):
             check_positive(name, getattr(self, name))
 
 
@@ -201,9 +206,10 @@ class Bayes(_Strategy):
     def rates(self, lam, sig2, sq_err, z, cue, p: GatingParams):
         """Rates of the HMM filter and of (5.6)."""
         dlam = _bayes_rate(lam, sig2, sq_err, self.prior(lam, z, cue, p), p)
-        return dlam, _variance_rate(lam, sig2, sq_err, p), self._z_rate(lam, z, cue, p)
+        return (dlam, _variance_rate(lam, sig2, sq_err, p),
+                self._z_rate(lam, z, cue, p, sq_err))
 
-    def _z_rate(self, lam, z, cue, p):
+    def _z_rate(self, lam, z, cue, p, sq_err):
         return 0 * z
 
     def step(self, lam, sig2, sq_err, z, cue, p, dt):
@@ -216,14 +222,16 @@ class Bayes(_Strategy):
         post = mixed * ca.exp(-p.kappa * dt * (e - ca.mmin(e)))
         lam2 = post / ca.sum1(post)
         dsig2 = _variance_rate(lam, sig2, sq_err, p)
-        return lam2, sig2 + dt * dsig2, z + dt * self._z_rate(lam, z, cue, p)
+        return lam2, sig2 + dt * dsig2, z + dt * self._z_rate(lam, z, cue, p, sq_err)
 
 
 @register
 class Consolidating(Bayes):
     """:class:`Bayes` plus consolidation (thesis 9.2): module i learns at the rate
-    ``lam_i / (1 + z_i / usage_scale)`` where ``dz_i = lam_i`` accumulates its use, so
-    trained modules become harder to change."""
+    ``lam_i ** gate_power / (1 + z_i / usage_scale)`` where
+    ``dz_i = lam_i exp(-sq_err_i / (2 competence_sq_err))`` accumulates its competent use,
+    so trained modules become harder to change while a new module learns at full rate
+    until it predicts well (synaptic consolidation after learning)."""
 
     name = "consolidating"
 
@@ -231,8 +239,8 @@ class Consolidating(Bayes):
         """One usage integral per module."""
         return n
 
-    def _z_rate(self, lam, z, cue, p):
-        return lam
+    def _z_rate(self, lam, z, cue, p, sq_err):
+        return lam * ca.exp(-sq_err / (2 * p.competence_sq_err))
 
     def learning_gain(self, lam, z, p):
         """The sharpened gate divided by the consolidation factor."""
@@ -265,6 +273,6 @@ class Cued(Bayes):
         """The responsibility predictor's output eta."""
         return self._eta(lam, z, cue)[0]
 
-    def _z_rate(self, lam, z, cue, p):
+    def _z_rate(self, lam, z, cue, p, sq_err):
         eta, feat = self._eta(lam, z, cue)
         return ca.vec(p.cue_rate * ca.mtimes(lam - eta, feat.T))
