@@ -30,7 +30,8 @@ import numpy as np
 from .params import check_positive
 
 __all__ = ["GatingParams", "Softmax", "Fixed", "Bayes", "Consolidating", "Cued",
-           "STRATEGIES", "register", "get", "soft_max", "neg_log_likelihood"]
+           "STRATEGIES", "register", "get", "soft_max", "neg_log_likelihood",
+           "competent_use"]
 
 STRATEGIES: dict = {}
 
@@ -144,16 +145,27 @@ class Softmax(_Strategy):
         return dlam, _variance_rate(lam, sig2, sq_err, p), z
 
 
+def competent_use(lam, sq_err, p):
+    """Rate of competent use ``lam_i exp(-sq_err_i / (2 competence_sq_err))`` [s/s]."""
+    return lam * ca.exp(-sq_err / (2 * p.competence_sq_err))
+
+
 @register
 class Fixed(_Strategy):
     """Responsibilities held constant (tasks 1 and 2: one module, lambda = 1); the
-    variances still follow (5.6), as the thesis computed them for tasks 3 and 4."""
+    variances still follow (5.6), as the thesis computed them for tasks 3 and 4. The state
+    ``z`` records each module's competent use (:func:`competent_use`) without acting on
+    it, so that a consolidating controller can start from it."""
 
     name = "fixed"
 
+    def n_state(self, n):
+        """One competent-use integral per module."""
+        return n
+
     def rates(self, lam, sig2, sq_err, z, cue, p: GatingParams):
-        """Zero responsibility rate; variance rate of (5.6)."""
-        return 0 * lam, _variance_rate(lam, sig2, sq_err, p), z
+        """Zero responsibility rate; variance rate of (5.6); competent use."""
+        return 0 * lam, _variance_rate(lam, sig2, sq_err, p), competent_use(lam, sq_err, p)
 
 
 def neg_log_likelihood(sq_err, sig2):
@@ -240,7 +252,7 @@ class Consolidating(Bayes):
         return n
 
     def _z_rate(self, lam, z, cue, p, sq_err):
-        return lam * ca.exp(-sq_err / (2 * p.competence_sq_err))
+        return competent_use(lam, sq_err, p)
 
     def learning_gain(self, lam, z, p):
         """The sharpened gate divided by the consolidation factor."""

@@ -18,20 +18,20 @@ from .tasks import THESIS, _controller, _lambda_fig, _moves, _record_every, _sin
 STRATEGIES = ("consolidating", "bayes", "cued", "softmax")
 
 
-def _initial_z(name, task1_sim_s):
-    """Consolidation starts from module 1's use in task 1 (lambda = 1 throughout)."""
+def _initial_z(name, task1_use):
+    """Consolidation starts from module 1's competent use recorded in task 1."""
     z = gating.get(name).initial_state(2)
     if name == "consolidating":
-        z = np.array([task1_sim_s, 0.0])
+        z = np.array([float(task1_use), 0.0])
     return z
 
 
 def _train_task3(ctx, name):
-    c1, _, h1, _ = _single(ctx, "task1", 0.0)
+    c1, *_ = _single(ctx, "task1", 0.0)
     fd_n, id_n = _sizes(ctx)
     ctrl = _controller(ctx, [copy.deepcopy(c1.modules[0]), new_module(fd_n, id_n)],
                        [0.9, 0.1], [float(c1.sig2[0]), 10.0], strategy=name)
-    ctrl.z = _initial_z(name, h1["sim_s"])
+    ctrl.z = _initial_z(name, c1.z[0])
     spec = TaskSpec(f"task3_{name}", b_c=40.0, moves=_moves(ctx, 500), seed=ctx.seed + 2,
                     record_every=_record_every(ctx), cue=1.0)
     t0 = time.time()
