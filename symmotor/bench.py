@@ -316,9 +316,10 @@ def _goals(n_moves):
 
 def _time_controller(ctrl, start, goals, b_c, jit):
     runs = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for g in goals:
         runs.append(ctrl.run_move(start, g, b_c=b_c, jit=jit))
+    _time_controller.cpu = time.process_time() - c0
     return time.perf_counter() - t0, runs
 
 
@@ -332,11 +333,12 @@ def _time_numpy(ctrl, init, start, goals, b_c):
     Wk = ctrl.ik.W if ctrl.ik is not None else np.zeros((0, 0))
     hyper = ctrl.hyper(b_c)
     diags = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for g in goals:
         s0 = np.r_[arm.ik(np.asarray(start)), 0.0, 0.0]
         _, Ws, Vs, lam, sig2, d = ref.move(s0, Ws, Vs, lam, sig2, np.r_[start, g], Wk, hyper)
         diags.append(d)
+    _time_numpy.cpu = time.process_time() - c0
     return time.perf_counter() - t0, {"Ws": Ws, "Vs": Vs, "lam": lam, "sig2": sig2,
                                       "diags": diags}
 
@@ -375,19 +377,21 @@ def bench_controller(fd_nodes=4, id_nodes=3, moves=8, repeats=5, numpy_repeats=3
     ctrl.move_function(jit=jit)
     build_s = time.perf_counter() - t0
     _log(f"controller {fd_nodes ** 6}/{id_nodes ** 6} nodes: kernel built in {build_s:.1f} s")
-    walls, runs, applied = [], None, 0
+    walls, cpus, runs, applied = [], [], None, 0
     for r in range(repeats):
         _reset(ctrl, init)
         wall, runs = _time_controller(ctrl, start, goals, b_c, jit)
         walls.append(wall)
+        cpus.append(_time_controller.cpu)
     kernel = ctrl.move_function(jit=jit)
     applied = getattr(kernel, "applied", None)
     final = _snapshot(ctrl)
     _log(f"kernel: {sim_s:.1f} simulated s in {np.median(walls):.3f} s (median of {repeats})")
-    np_walls, ref = [], None
+    np_walls, np_cpus, ref = [], [], None
     for r in range(numpy_repeats):
         wall, ref = _time_numpy(ctrl, init, start, goals, b_c)
         np_walls.append(wall)
+        np_cpus.append(_time_numpy.cpu)
     _log(f"numpy: {sim_s:.1f} simulated s in {np.median(np_walls):.3f} s")
     diffs = []
     for run, d in zip(runs, ref["diags"]):
@@ -402,10 +406,16 @@ def bench_controller(fd_nodes=4, id_nodes=3, moves=8, repeats=5, numpy_repeats=3
            "id_nodes": ctrl.modules[0].id.grid.n_nodes, "sim_s": sim_s, "wall_s": wall,
            "realtime_factor": sim_s / wall, "numpy_realtime_factor": sim_s / np_wall,
            "speedup_vs_numpy": np_wall / wall, "max_state_diff": float(max(diffs))}
+    steps = moves * ctrl.move.n_steps
+    cpu, np_cpu = float(np.median(cpus)), float(np.median(np_cpus))
     details = {"path": f"Controller.run_move(jit={jit!r})", "kernel_build_s": build_s,
                "wall_s_runs": walls, "numpy_wall_s_runs": np_walls,
-               "us_per_step": 1e6 * wall / (moves * ctrl.move.n_steps),
-               "numpy_us_per_step": 1e6 * np_wall / (moves * ctrl.move.n_steps),
+               "cpu_s_runs": cpus, "numpy_cpu_s_runs": np_cpus,
+               "realtime_factor_range": [sim_s / max(walls), sim_s / min(walls)],
+               "realtime_factor_cpu": sim_s / cpu, "numpy_realtime_factor_cpu": sim_s / np_cpu,
+               "us_per_step": 1e6 * wall / steps, "cpu_us_per_step": 1e6 * cpu / steps,
+               "numpy_us_per_step": 1e6 * np_wall / steps,
+               "numpy_cpu_us_per_step": 1e6 * np_cpu / steps,
                "state_tolerance": STATE_TOL, "agree": bool(max(diffs) <= STATE_TOL),
                "moves": moves, "b_c": b_c, "steps_per_move": ctrl.move.n_steps}
     if applied is not None:
@@ -537,8 +547,10 @@ def cost_growth(fd_sizes=(3, 4, 5), id_nodes=3, moves=4, move=None, repeats=7):
         det = c["details"]
         rows.append({"fd_nodes": c["fd_nodes"], "id_nodes": c["id_nodes"],
                      "us_per_step": det["us_per_step"],
+                     "cpu_us_per_step": det["cpu_us_per_step"],
                      "realtime_factor": c["realtime_factor"],
                      "numpy_us_per_step": det["numpy_us_per_step"],
+                     "numpy_cpu_us_per_step": det["numpy_cpu_us_per_step"],
                      "speedup_vs_numpy": c["speedup_vs_numpy"],
                      "max_state_diff": c["max_state_diff"],
                      "distal_eval_us": 1e6 * d["eval_s"], "distal_grad_us": 1e6 * d["grad_s"],
