@@ -86,7 +86,7 @@ class GatingParams:
     variance_alpha: float = 0.5
     kappa: float = 2.0
     switch_rate: float = 0.02
-    usage_scale: float = 200.0
+    usage_scale: float = 100.0
     competence_sq_err: float = 0.5
     cue_rate: float = 0.5
     gate_power: float = 3.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import time
+from dataclasses import asdict
 
 import numpy as np
 
@@ -26,11 +27,24 @@ def _initial_z(name, task1_use):
     return z
 
 
+def _gating_params(ctx):
+    """Gating constants with ``--set gating.FIELD=VALUE`` overrides."""
+    from dataclasses import fields, replace
+    names = {f.name for f in fields(gating.GatingParams)}
+    over = {k[len("gating."):]: float(v) for k, v in ctx.options.items()
+            if k.startswith("gating.")}
+    bad = sorted(set(over) - names)
+    if bad:
+        raise ValueError(f"unknown gating option(s) {bad}; known: {sorted(names)}")
+    return replace(gating.GatingParams(), **over)
+
+
 def _train_task3(ctx, name):
     c1, *_ = _single(ctx, "task1", 0.0)
     fd_n, id_n = _sizes(ctx)
     ctrl = _controller(ctx, [copy.deepcopy(c1.modules[0]), new_module(fd_n, id_n)],
-                       [0.9, 0.1], [float(c1.sig2[0]), 10.0], strategy=name)
+                       [0.9, 0.1], [float(c1.sig2[0]), 10.0], strategy=name,
+                       gating_params=_gating_params(ctx))
     ctrl.z = _initial_z(name, c1.z[0])
     spec = TaskSpec(f"task3_{name}", b_c=40.0, moves=_moves(ctx, 500), seed=ctx.seed + 2,
                     record_every=_record_every(ctx), cue=1.0)
@@ -97,7 +111,7 @@ def task3_stable(ctx):
                     "-", f"{fp['lambda'][0]:.3g} / {fp['multiplier']:.3g}")
         ctx.row(f"task3_stable [{name}] verdict", "-", ev["verdict"])
     best = names[0]
-    res = {"strategy": best, "lambda_context1": comparison[best]["lambda"]["context1"],
+    res = {"strategy": best, "gating_params": asdict(_gating_params(ctx)), "lambda_context1": comparison[best]["lambda"]["context1"],
            "lambda_context2": comparison[best]["lambda"]["context2"],
            "validation_rms_mm": comparison[best]["validation_rms_mm"],
            "stability": {"verdict": comparison[best]["verdict"],

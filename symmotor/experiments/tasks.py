@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import copy
 import time
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -160,9 +161,13 @@ def inverse_dynamics(ctx):
 TASK_ALPHA_FD = 0.02
 
 
-def _controller(ctx, modules, lam, sig2, strategy="softmax", alpha_fd=TASK_ALPHA_FD):
-    return Controller(modules, ik=_ik_model(ctx), params=ControllerParams(alpha_fd=alpha_fd),
-                      strategy=strategy, lam=lam, sig2=sig2)
+def _controller(ctx, modules, lam, sig2, strategy="softmax", alpha_fd=TASK_ALPHA_FD,
+                gating_params=None):
+    params = ControllerParams(alpha_fd=alpha_fd)
+    if gating_params is not None:
+        params = replace(params, gating=gating_params)
+    return Controller(modules, ik=_ik_model(ctx), params=params, strategy=strategy, lam=lam,
+                      sig2=sig2)
 
 
 def _run_task(ctx, name, ctrl, b_c, moves, seed):
