@@ -354,15 +354,17 @@ class Controller:
         return np.array([on * cp.alpha_id, on * cp.alpha_fd, cp.tol_id, cp.ramp_id,
                          cp.tol_fd, cp.ramp_fd, 1.0 if gate else 0.0, b_c, cue])
 
-    def run_move(self, start, goal, b_c=0.0, learn=True, gate=None, cue=0.0, jit=True):
+    def run_move(self, start, goal, b_c=0.0, learn=True, gate=None, cue=0.0, jit="kernel"):
         """Simulate one reach from rest at ``start`` to ``goal`` and apply the learning.
 
         ``learn`` switches weight learning, ``gate`` the responsibility dynamics (default:
-        as ``learn``), ``cue`` is the context cue. Updates the modules' weights, ``lam``,
-        ``sig2`` and ``z`` in place (those that evolve) and returns a dict of per-step
-        arrays: ``t``, ``x``, ``xd``, ``xdd``, ``xdd_hat``, ``u``, ``xdot``, ``lam`` (each
-        (n_steps, k)). Network inputs that leave their
-        domain are counted in each net's ``stats`` (never clipped).
+        as ``learn``), ``cue`` is the context cue, ``jit`` the back end of
+        :meth:`move_function` (``"kernel"``: the in-place compiled loop; ``True``: the
+        compiled unrolled move; ``False``: interpreted; all give the same numbers).
+        Updates the modules' weights, ``lam``, ``sig2`` and ``z`` in place (those that
+        evolve) and returns a dict of per-step arrays: ``t``, ``x``, ``xd``, ``xdd``,
+        ``xdd_hat``, ``u``, ``xdot``, ``lam`` (each (n_steps, k)). Network inputs that
+        leave their domain are counted in each net's ``stats`` (never clipped).
         """
         from .arm import Arm
         if "arm" not in self._fns:  # building Arm's Functions costs ~5 ms: once
