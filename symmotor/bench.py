@@ -40,6 +40,7 @@ from .codegen import compiled, jit_available
 from .controller import HYPER, Controller, ControllerParams
 from .params import MoveParams, TargetParams
 from .rbf import RBFNet
+from .simulate import rk4
 from .tasks import new_module
 from .trajectory import targets
 
@@ -226,16 +227,9 @@ class NumpyReference:
         lam2 = lam + h["gate_on"] * ((lam + dt * dlam) - lam)
         sig2_2 = sig2 + dt * dsig2
         hs = dt / c.params.substeps
-        sk = s
         f = lambda ss, tt: self._arm_rhs(ss, self._min_jerk(tt, x0, xf), Ws, lam2, Wk,  # noqa
                                          h["b_c"])[0]
-        for j in range(c.params.substeps):
-            tk = t + j * hs
-            k1 = f(sk, tk)
-            k2 = f(sk + hs / 2 * k1, tk + hs / 2)
-            k3 = f(sk + hs / 2 * k2, tk + hs / 2)
-            k4 = f(sk + hs * k3, tk + hs)
-            sk = sk + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        sk = rk4(f, s, t, hs, c.params.substeps)
         return sk, lam2, sig2_2, np.concatenate((x, xd, xdd, blended, u, lam))
 
     def move(self, s0, Ws, Vs, lam, sig2, target, Wk, hyper):

@@ -27,6 +27,7 @@ from . import gating as gating_mod
 from .codegen import compiled
 from .params import ArmParams, MoveParams, check_finite, check_positive
 from .rbf import RBFNet, online_update, step_size
+from .simulate import rk4
 from .trajectory import min_jerk_expr
 
 __all__ = ["ControllerParams", "Module", "Controller", "HYPER", "N_DIAG"]
@@ -284,15 +285,7 @@ class Controller:
         # RK4 for the arm with the updated weights and responsibilities.
         b_c = hyper[HYPER.index("b_c")]
         f = lambda ss, tt: self.arm_rhs(ss, xd_of(tt), Ws2, lam2, Wk, b_c)[0]  # noqa: E731
-        h = dt / cp.substeps
-        sk = s
-        for k in range(cp.substeps):
-            tk = t + k * h
-            k1 = f(sk, tk)
-            k2 = f(sk + h / 2 * k1, tk + h / 2)
-            k3 = f(sk + h / 2 * k2, tk + h / 2)
-            k4 = f(sk + h * k3, tk + h)
-            sk = sk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        sk = rk4(f, s, t, dt / cp.substeps, cp.substeps)
         ins = [s, *Ws, *Vs, lam, sig2, z, t, target, Wk, hyper]
         outs = [sk, *Ws2, *Vs2, lam2, sig2_2, z2, ca.vertcat(diag[:N_DIAG], lam)]
         names_in = ["s", *[f"W{i}" for i in range(self.n)], *[f"V{i}" for i in range(self.n)],

@@ -38,6 +38,7 @@ from . import arm as arm_mod
 from .params import (FD_DOMAIN, ID_DOMAIN, ArmParams, CurlField, MoveParams, TargetParams,
                      check_finite, check_positive)
 from .rbf import Grid, RBFNet, online_update, step_size
+from .simulate import rk4
 from .trajectory import min_jerk_expr, target_order, targets, validation_targets
 
 __all__ = ["FD_INPUTS", "FD_LOWER", "FD_UPPER", "ID_INPUTS", "ID_LOWER", "ID_UPPER",
@@ -246,14 +247,7 @@ def arm_sample_function(arm_params: ArmParams | None = None,
     f0 = rhs(s, t)
     xdd = arm_mod.hand_accel(q, dq, f0[2:], p)
     fd_in = ca.vertcat(arm_mod.fk(q, p), ca.mtimes(arm_mod.jacobian(q, p), dq), command(t))
-    h = move.dt / substeps
-    sk, tk = s, t
-    for i in range(int(substeps)):  # builds the expression once; no loop at run time
-        k1 = f0 if i == 0 else rhs(sk, tk)
-        k2 = rhs(sk + h / 2 * k1, tk + h / 2)
-        k3 = rhs(sk + h / 2 * k2, tk + h / 2)
-        k4 = rhs(sk + h * k3, tk + h)
-        sk, tk = sk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), tk + h
+    sk = rk4(rhs, s, t, move.dt / substeps, substeps, k1=f0)
     return ca.Function("fd_arm", [s, t, x0, xf, b_c], [sk, fd_in, xdd],
                        ["s", "t", "x0", "xf", "b_c"], ["s_next", "fd_input", "xdd"])
 

@@ -656,11 +656,11 @@ class RBFNet:
             JSON-serialisable extras (numpy scalars and arrays are converted), returned
             by :meth:`load`.
         """
-        from .report import write_atomic
+        from .report import json_default, write_atomic
         buf = io.BytesIO()
         meta = {"name": self.name, "n_out": self.n_out, "grid": self.grid.to_dict(),
                 **metadata}
-        np.savez(buf, W=self.W, meta=json.dumps(meta, default=_json_default))
+        np.savez(buf, W=self.W, meta=json.dumps(meta, default=json_default))
         write_atomic(Path(path), buf.getvalue())
 
     @classmethod
@@ -696,9 +696,3 @@ class RBFNet:
         return cls(stored, meta["n_out"], W, meta["name"]), meta
 
 
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

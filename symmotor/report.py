@@ -15,7 +15,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["section", "SECTIONS", "Context", "run_sections", "write_atomic"]
+__all__ = ["section", "SECTIONS", "Context", "run_sections", "write_atomic", "json_default"]
 
 SECTIONS: dict = {}
 
@@ -103,7 +103,8 @@ class Context:
                 self.log(f"{label} {i + 1}/{total} ({now - t0:.0f} s, eta {eta:.0f} s)")
 
 
-def _json_default(o):
+def json_default(o):
+    """``json.dumps`` hook for numpy arrays and scalars."""
     import numpy as np
     if isinstance(o, np.ndarray):
         return o.tolist()
@@ -171,7 +172,7 @@ def run_sections(names, out, quick=False, seed=0, options=None):
         res.setdefault("wall_s", time.time() - t0)
         ctx.results[name] = res
         ctx.log(f"done in {time.time() - t0:.1f} s")
-    text = json.dumps(ctx.results, indent=2, default=_json_default)
+    text = json.dumps(ctx.results, indent=2, default=json_default)
     write_atomic(ctx.out / "results.json", text)
     write_atomic(ctx.out / "report.md", render_report(ctx, order))
     return ctx.results, text

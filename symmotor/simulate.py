@@ -23,9 +23,22 @@ from . import arm as arm_mod
 from .params import ArmParams, CurlField, MoveParams, check_finite
 from .trajectory import min_jerk, min_jerk_expr
 
-__all__ = ["METHODS", "Reach", "make_integrator", "openloop_reaches", "rms_error"]
+__all__ = ["METHODS", "Reach", "make_integrator", "openloop_reaches", "rms_error", "rk4"]
 
 METHODS = ("rk", "cvodes")
+
+
+def rk4(f, s, t, h, n=1, k1=None):
+    """``n`` classical Runge-Kutta steps of size ``h`` for ``ds/dt = f(s, t)`` from
+    ``(s, t)``; generic over CasADi symbols and numpy arrays (the expression is built once,
+    no run-time loop). ``k1`` may pass an already evaluated ``f(s, t)``."""
+    for i in range(int(n)):
+        k1 = f(s, t) if (i > 0 or k1 is None) else k1
+        k2 = f(s + h / 2 * k1, t + h / 2)
+        k3 = f(s + h / 2 * k2, t + h / 2)
+        k4 = f(s + h * k3, t + h)
+        s, t = s + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), t + h
+    return s
 
 
 def make_integrator(name, dae, times, method="rk", substeps=5, rtol=1e-10, atol=1e-12):
