@@ -166,7 +166,8 @@ def alternating(ctx):
         ax.plot(np.arange(1, len(h) + 1) * 8, h[:, 0], label="lambda_1 (module 1)")
         sets = block_moves // 8
         for k, (label, _, _) in enumerate(BLOCKS):
-            ax.axvspan(k * sets * 8, (k + 1) * sets * 8, color=f"C{k % 3 + 2}", alpha=0.08)
+            ax.axvspan(k * sets * 8, (k + 1) * sets * 8, alpha=0.1,
+                       color={"null": "C2", "curl": "C3", "half": "C4"}[label])
             ax.text((k + 0.5) * sets * 8, 1.03, label, ha="center", fontsize=8)
         ax.set_ylim(-0.02, 1.1)
         ax.set_xlabel("moves")
