@@ -212,12 +212,19 @@ def _verdict(rest, gating, gating_frozen, learning):
     if learning is not None:
         mu = max(abs(complex(*m)) for m in learning["half"]["multipliers"]) \
             if learning["half"]["multipliers"] else float("nan")
-        lam_end = learning["from_partitioned"]["lambda"][-1]
+        rng = learning["lambda1_range_second_half"]
+        n_cyc = len(learning["from_partitioned"]["lambda"]) - 1
         parts.append(
             f"With learning on (boundary layers off) the leading cycle multiplier at the "
-            f".5/.5 state has |mu| = {mu:.4g}, and from lambda = {PARTITIONED} the "
-            f"responsibilities after {len(learning['from_partitioned']['lambda']) - 1} "
-            f"cycles are {lam_end[0]:.3f}/{lam_end[1]:.3f}.")
+            f".5/.5 state has |mu| = {mu:.4g} (log|mu|/T = "
+            f"{np.log(mu) / learning['half']['period']:.3g} /s, weight directions), so the "
+            f"slow state is locally expanding there, not at a periodic point; over "
+            f"{n_cyc} cycles from lambda = {PARTITIONED} lambda_1 ranges over "
+            f"[{rng['from_partitioned'][0]:.2f}, {rng['from_partitioned'][1]:.2f}] in the "
+            f"second half (from .5/.5: [{rng['from_half'][0]:.2f}, "
+            f"{rng['from_half'][1]:.2f}]; the controller as trained, boundary layers on: "
+            f"[{rng['from_partitioned_boundary_layers_on'][0]:.2f}, "
+            f"{rng['from_partitioned_boundary_layers_on'][1]:.2f}]).")
     head = {True: "Thesis's conclusion (no stable partitioned state) HOLDS for the full "
                   "controller with the variances free, but not its reason: ",
             False: "Thesis's conclusion does NOT hold for the full controller: ",
@@ -314,10 +321,19 @@ def full_controller(ctx):
                                     maxiter=bud["maxiter"], tol=bud["tol"])
         _, h_half = fc.iterate_cycles(cmap, half, bud["cycles"])
         _, h_part = fc.iterate_cycles(cmap, part, bud["cycles"])
+        # The controller as trained (boundary layers on): no derivatives needed here.
+        layered = fc.CycleMap(fc.continuous_form(pair, boundary_layers=True), b_c=0.0)
+        _, h_lay = fc.iterate_cycles(layered, part, bud["cycles"])
+        hist = lambda h: {k: np.asarray(v).tolist() for k, v in h.items()}  # noqa: E731
         learning = {"half": sp_half.to_dict(), "partitioned": sp_part.to_dict(),
-                    "from_half": {k: np.asarray(v).tolist() for k, v in h_half.items()},
-                    "from_partitioned": {k: np.asarray(v).tolist()
-                                         for k, v in h_part.items()}}
+                    "from_half": hist(h_half), "from_partitioned": hist(h_part),
+                    "from_partitioned_boundary_layers_on": hist(h_lay),
+                    "lambda1_range_second_half": {
+                        name: [float(np.min(h["lambda"][len(h["lambda"]) // 2:, 0])),
+                               float(np.max(h["lambda"][len(h["lambda"]) // 2:, 0]))]
+                        for name, h in (("from_half", h_half),
+                                        ("from_partitioned", h_part),
+                                        ("from_partitioned_boundary_layers_on", h_lay))}}
         along.update({
             "averaged_eigenvalues": _pairs(sp_half.averaged),
             "averaged_eigenvalues_partitioned": _pairs(sp_part.averaged),
@@ -334,6 +350,8 @@ def full_controller(ctx):
             "boundary_layers": "off (continuous form, as at rest)"})
         ctx.savefig(_lambda_fig({"learning on, from .5/.5": h_half["lambda"],
                                  f"learning on, from {PARTITIONED}": h_part["lambda"],
+                                 f"learning on, boundary layers on, from {PARTITIONED}":
+                                     h_lay["lambda"],
                                  "weights frozen (to the periodic cycle)":
                                      pc.history["lambda"] if gating and "error" not in gating
                                      else np.zeros((1, 2))}, cmap.period),
@@ -377,6 +395,12 @@ def full_controller(ctx):
         ctx.row("learning on: leading cycle multipliers |mu| at .5/.5", "-",
                 ", ".join(f"{abs(complex(*m)):.4g}"
                           for m in learning["half"]["multipliers"]))
+        ctx.row(f"learning on: leading cycle multipliers |mu| at lambda = {PARTITIONED}", "-",
+                ", ".join(f"{abs(complex(*m)):.4g}"
+                          for m in learning["partitioned"]["multipliers"]))
+        for name, (lo, hi) in learning["lambda1_range_second_half"].items():
+            ctx.row(f"learning on, {name.replace('_', ' ')}: lambda_1 range, second half "
+                    f"of {len(learning[name]['lambda']) - 1} cycles", "-", f"{lo:.3f} - {hi:.3f}")
     ctx.row("thesis claim 'no stable partitioned state'", "holds",
             {True: "holds", False: "does not hold", None: "undetermined"}[holds])
     if spec is not None:
