@@ -122,6 +122,7 @@ def _spectrum_fig(spec, multipliers, title):
     ax.set_title("along motion: cycle multipliers (unit circle)", fontsize=9)
     ax.legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
     return fig
 
 
@@ -140,12 +141,15 @@ def _heatmap_fig(spec, title):
     return fig
 
 
-def _lambda_fig(histories, T):
+def _lambda_fig(histories, T, periodic=None):
     fig, ax = plt.subplots(figsize=(7, 3.5))
     for (label, lam), style in zip(histories.items(), ("-", "--", ":", "-.")):
         lam = np.asarray(lam)
         ax.plot(np.arange(len(lam)) * T, lam[:, 0], style, label=label)
     ax.axhline(0.5, color="k", lw=0.5)
+    for label, value in (periodic or {}).items():
+        if np.isfinite(value):
+            ax.axhline(value, color="C3", ls=(0, (1, 3)), lw=1.2, label=label)
     ax.set_xlabel("simulated time [s] (one cycle = 8 reaches)")
     ax.set_ylabel(r"$\lambda_1$ at the start of each cycle")
     ax.set_ylim(-0.02, 1.02)
@@ -354,7 +358,11 @@ def full_controller(ctx):
                                      h_lay["lambda"],
                                  "weights frozen (to the periodic cycle)":
                                      pc.history["lambda"] if gating and "error" not in gating
-                                     else np.zeros((1, 2))}, cmap.period),
+                                     else np.zeros((1, 2))}, cmap.period,
+                                {"periodic gating cycle, weights frozen":
+                                     float(gating["lambda"][0]),
+                                 "the same with sigma^2 frozen":
+                                     float(gating_frozen["lambda"][0])}),
                     "full_controller_lambda_cycles",
                     "Responsibility of module 1 in context one over repeated cycles of the "
                     "8 reaches: learning on from two starts, and with the weights frozen.")
