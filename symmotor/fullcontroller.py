@@ -424,6 +424,12 @@ def neutral_count(layout: StateLayout, n_gate=None):
     return out
 
 
+def _unit(n, i):
+    e = np.zeros(n)
+    e[i] = 1.0
+    return e
+
+
 def _classify(vals, tol):
     return ["unstable" if v.real > tol else "stable" if v.real < -tol else "neutral"
             for v in vals]
@@ -669,7 +675,7 @@ def boundary_layer_spectrum(problem: AtRestProblem, X, n_checks=3, seed=0):
     for _ in range(int(n_checks)):
         d = rng.standard_normal(lay.size)
         worst = max(worst, float(np.linalg.norm((A @ d)[wmask]) / np.linalg.norm(d)))
-    Acc = np.column_stack([(A @ np.eye(lay.size)[:, i])[core] for i in core])
+    Acc = np.column_stack([(A @ _unit(lay.size, i))[core] for i in core])
     ev = np.linalg.eigvals(Acc)
     ev = ev[np.lexsort((-ev.imag, -ev.real))]
     tol = 1e-9 * max(1.0, float(np.abs(Acc).max()))
@@ -712,7 +718,7 @@ def arm_block_spectrum(ctrl: Controller, lam, b_c=0.0, home=None):
     X, info = at_rest_equilibrium(pb)
     A = st.jvp(pb.F, X, *pb.args)
     arm = np.arange(pb.layout.size)[pb.layout.blocks["arm"]]
-    M = np.column_stack([(A @ np.eye(pb.layout.size)[:, i])[arm] for i in arm])
+    M = np.column_stack([(A @ _unit(pb.layout.size, i))[arm] for i in arm])
     ev = np.linalg.eigvals(M)
     ev = ev[np.lexsort((-ev.imag, -ev.real))]
     return {"lambda": [float(v) for v in lam], "b_c": float(b_c),

@@ -40,8 +40,8 @@ PARTITION_LEVEL = 0.75  # lambda_1 >= this (or <= 1 - this) counts as partitione
 def _budget(ctx):
     """Arnoldi and cycle budgets: quick mode seconds, full mode a few minutes."""
     if ctx.quick:
-        return {"k": 2, "ncv": 6, "maxiter": 3, "tol": 1e-3, "cycles": 3, "warm": 2,
-                "newton": 6, "newton_tol": 1e-8, "arnoldi_rest": 4}
+        return {"k": 2, "ncv": 5, "maxiter": 2, "tol": 1e-3, "cycles": 2, "warm": 1,
+                "newton": 5, "newton_tol": 1e-7, "arnoldi_rest": 4}
     return {"k": 4, "ncv": 12, "maxiter": 25, "tol": 1e-5, "cycles": 40, "warm": 10,
             "newton": 12, "newton_tol": 1e-10, "arnoldi_rest": 6}
 
@@ -281,7 +281,8 @@ def full_controller(ctx):
                  "lambda_block": None, "error": rest.get("error")}
     extra = {}
     if spec is not None:
-        extra["task4_pair_b_c20"], _, _ = _at_rest(pair, 20.0, 0)
+        if not ctx.quick:
+            extra["task4_pair_b_c20"], _, _ = _at_rest(pair, 20.0, 0)
         rest["arm_alone"] = [fc.arm_block_spectrum(pair, lam)
                              for lam in ([1.0, 0.0], [0.0, 1.0], [0.5, 0.5])]
     try:
