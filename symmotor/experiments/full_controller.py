@@ -426,8 +426,9 @@ def full_controller(ctx):
                     "zeros. Right: leading multipliers of the cycle of 8 reaches.")
         ctx.savefig(_heatmap_fig(spec, "At-rest eigenvectors: share per state block"),
                     "full_controller_blocks",
-                    "Block attribution of the at-rest eigenvectors (the structural zeros "
-                    "live in the weight blocks, see the counts).")
+                    "Block attribution of the at-rest eigenvectors: share of each unit "
+                    "eigenvector in each block, in raw state coordinates (the structural "
+                    "zeros live in the weight blocks, see the counts).")
     ctx.note(
         f"Size analysed: {n} states ({fd_nodes}-node forward and {id_nodes}-node inverse "
         f"nets, two modules){' (quick mode: reduced nets)' if ctx.quick else ''}, every "
