@@ -15,6 +15,9 @@ from ..report import section
 from ..tasks import TaskSpec, new_module, train, validate
 from .tasks import THESIS, _controller, _lambda_fig, _moves, _record_every, _single, _sizes
 
+#: |mu| up to 1 + NEUTRAL_TOL counts as neutral (finite-difference monodromy products).
+NEUTRAL_TOL = 1e-2
+
 #: Strategies compared in ``task3_stable``; the first is the default ("best").
 STRATEGIES = ("consolidating", "bayes", "cued", "softmax")
 
@@ -52,6 +55,29 @@ def _train_task3(ctx, name):
     hist = train(ctrl, spec, checkpoint=ctx.out / "checkpoints" / f"{spec.name}.npz",
                  progress=ctx.progress)
     return ctrl, spec, hist, time.time() - t0
+
+
+def _cycle_proof(ctx, ctrl, b_c, lam):
+    """Leading multipliers of the 8-reach cycle map of the whole slow state (weights,
+    lambda, sigma^2, z) with learning on, at the partitioned state of a context.
+
+    The smooth continuous form is used (boundary layers off, chapter 8): with them on the
+    map is not differentiable. ``LM-shifted`` Arnoldi finds the modes the cycle changes
+    most (largest |mu - 1|), and the (lambda, sigma^2) block is formed exactly."""
+    from .. import fullcontroller as fc
+    cont = fc.continuous_form(ctrl)
+    cmap = fc.CycleMap(cont, b_c=b_c, learn=True, gate=True)
+    y = cmap.with_state(cmap.pack(cont), lam=lam)
+    sp = fc.cycle_spectrum(cmap, y, k=4 if not ctx.quick else 2, selection="LM-shifted",
+                           method="fd", maxiter=60 if not ctx.quick else 10)
+    mu = np.asarray(sp.multipliers)
+    gate_mu = np.asarray([complex(*m) for m in sp.gating_block["multipliers"]])
+    return {"active_multipliers": [[float(m.real), float(m.imag)] for m in mu],
+            "active_blocks": [sp.block_names[int(np.argmax(r))] for r in sp.shares],
+            "max_abs_active": float(np.max(np.abs(mu))) if mu.size else None,
+            "gating_block_multipliers": [[float(m.real), float(m.imag)] for m in gate_mu],
+            "max_abs_gating": float(np.max(np.abs(gate_mu))),
+            "converged": sp.converged, "products": sp.products}
 
 
 def _evaluate(ctrl):
@@ -93,6 +119,17 @@ def task3_stable(ctx):
     for name in names:
         ctrl, spec, hist, wall = _train_task3(ctx, name)
         ev = _evaluate(ctrl)
+        if name in (names[0], "softmax"):
+            for key, b_c in (("context1", 0.0), ("context2", 40.0)):
+                ev["stability"][key]["cycle"] = _cycle_proof(
+                    ctx, ctrl, b_c, ev["stability"][key]["lambda"])
+            cyc = [ev["stability"][k]["cycle"] for k in ("context1", "context2")]
+            worst = max(max(c["max_abs_active"] or 0.0, c["max_abs_gating"]) for c in cyc)
+            ev["cycle_verdict"] = (
+                f"learning on: largest |mu| of the active slow modes and the (lambda, "
+                f"sigma^2) block {worst:.4g} "
+                + ("(inside the unit circle up to the neutral directions)"
+                   if worst <= 1 + NEUTRAL_TOL else "(outside the unit circle)"))
         ev.update(moves=spec.n_sets * 8, wall_s=wall, sim_s=hist["sim_s"],
                   lambda_history=hist["lambda_history"])
         comparison[name] = ev
@@ -109,12 +146,24 @@ def task3_stable(ctx):
             fp = ev["stability"][key]
             ctx.row(f"task3_stable [{name}] {key} lambda cycle fixed point / multiplier",
                     "-", f"{fp['lambda'][0]:.3g} / {fp['multiplier']:.3g}")
+            if "cycle" in fp:
+                cy = fp["cycle"]
+                act = ", ".join(f"{abs(complex(*m)):.3g} ({blk})" for m, blk in
+                                zip(cy["active_multipliers"], cy["active_blocks"]))
+                ctx.row(f"task3_stable [{name}] {key} |mu| of the most active slow modes, "
+                        "learning on", "-", act or "none converged")
+                ctx.row(f"task3_stable [{name}] {key} |mu| of the (lambda, sigma^2) block",
+                        "-", ", ".join(f"{abs(complex(*m)):.4g}"
+                                       for m in cy["gating_block_multipliers"]))
         ctx.row(f"task3_stable [{name}] verdict", "-", ev["verdict"])
+        if "cycle_verdict" in ev:
+            ctx.row(f"task3_stable [{name}] cycle map, learning on", "-", ev["cycle_verdict"])
     best = names[0]
     res = {"strategy": best, "gating_params": asdict(_gating_params(ctx)), "lambda_context1": comparison[best]["lambda"]["context1"],
            "lambda_context2": comparison[best]["lambda"]["context2"],
            "validation_rms_mm": comparison[best]["validation_rms_mm"],
            "stability": {"verdict": comparison[best]["verdict"],
+                         "cycle_verdict": comparison[best].get("cycle_verdict"),
                          **comparison[best]["stability"]},
            "moves": comparison[best]["moves"],
            "single_module_rms_mm": {"task1": t1, "task2": t2},
@@ -125,8 +174,13 @@ def task3_stable(ctx):
              "module alone. Stability: the map of lambda over one cycle of the 8 reaches "
              "(weights frozen, sigma^2 held) iterated to its fixed point; its multiplier "
              "(log-odds coordinates) inside the unit circle means a stable periodic regime "
-             "of the gating. Context cue (cued strategy only): 0 without field, 1 in the "
-             "curl field.")
+             "of the gating. For the default strategy and the thesis's soft-max, also the "
+             "cycle map of the whole slow state with learning on (boundary layers off, so "
+             "that it is differentiable): the most active modes (largest |mu - 1|, Arnoldi "
+             "on monodromy-vector products) and the exact (lambda, sigma^2) block; weight "
+             "directions the reaches do not excite keep |mu| = 1 (neutral: the networks "
+             "are over-parameterised). Context cue (cued strategy only): 0 without field, "
+             "1 in the curl field.")
     return res
 
 
