@@ -17,7 +17,7 @@ that a move is one call into compiled code; only the per-step diagnostics leave 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -25,7 +25,7 @@ import numpy as np
 from . import arm as arm_mod
 from . import gating as gating_mod
 from .codegen import compiled
-from .params import ArmParams, MoveParams, check_finite, check_positive
+from .params import ArmParams, MoveParams, check_finite
 from .rbf import RBFNet, online_update, step_size
 from .simulate import rk4
 from .trajectory import min_jerk_expr

@@ -37,7 +37,7 @@ Along motion (the thesis's argument is about an active arm)
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
@@ -46,7 +46,7 @@ import scipy.sparse.linalg as spla
 from . import stability as st
 from .arm import Arm
 from .codegen import compiled
-from .controller import HYPER, Controller
+from .controller import Controller
 from .coupled import StateLayout, coupled_function
 from .params import TargetParams, check_finite
 from .trajectory import targets as centre_out_targets

@@ -6,8 +6,7 @@ its values and names the offending value and the limit in a ``ValueError``.
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

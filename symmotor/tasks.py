@@ -10,12 +10,12 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .controller import Controller, ControllerParams, Module
+from .controller import Controller, Module
 from .dynamics import fd_grid, id_grid
 from .params import TargetParams, check_finite
 from .rbf import RBFNet

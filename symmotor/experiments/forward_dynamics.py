@@ -169,9 +169,9 @@ def forward_dynamics(ctx):
         for ax in "xy":
             ctx.row(f"forward dynamic net {n} nodes, RMS acc {ax} [m/s^2]", th[ax],
                     m["rms_acc"][ax])
-        ctx.row(f"  same, rotated targets only, x / y [m/s^2]", "",
+        ctx.row("  same, rotated targets only, x / y [m/s^2]", "",
                 f"{m['rms_acc_rotated']['x']:.3g} / {m['rms_acc_rotated']['y']:.3g}")
-        ctx.row(f"  least squares, same net, x / y [m/s^2]",
+        ctx.row("  least squares, same net, x / y [m/s^2]",
                 "≈0.2 (SPEC trial, 729)" if n == 729 else "",
                 f"{m['lstsq_rms_acc']['x']:.3g} / {m['lstsq_rms_acc']['y']:.3g}")
         run = tr.validation_run(res.net.W)

@@ -11,8 +11,7 @@ import numpy as np
 from ..controller import Controller, ControllerParams
 from ..plots import paths_figure, plt
 from ..report import section
-from ..tasks import TaskSpec, load_controller, new_module, train, validate
-from ..trajectory import targets
+from ..tasks import TaskSpec, new_module, train, validate
 
 THESIS = {
     "inverse_dynamics": {"x": 3.02, "y": 1.81},
