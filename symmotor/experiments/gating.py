@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import copy
 import time
-from dataclasses import asdict
+from dataclasses import asdict, fields, replace
 
 import numpy as np
 
@@ -32,7 +32,6 @@ def _initial_z(name, task1_use):
 
 def _gating_params(ctx):
     """Gating constants with ``--set gating.FIELD=VALUE`` overrides."""
-    from dataclasses import fields, replace
     names = {f.name for f in fields(gating.GatingParams)}
     over = {k[len("gating."):]: float(v) for k, v in ctx.options.items()
             if k.startswith("gating.")}
@@ -63,7 +62,8 @@ def _cycle_proof(ctx, ctrl, b_c, lam):
 
     The smooth continuous form is used (boundary layers off, chapter 8): with them on the
     map is not differentiable. ``LM-shifted`` Arnoldi finds the modes the cycle changes
-    most (largest |mu - 1|), and the (lambda, sigma^2) block is formed exactly."""
+    most (largest |mu - 1|), and the (lambda, sigma^2) block is formed column by column
+    (2N monodromy-vector products, central differences)."""
     from .. import fullcontroller as fc
     cont = fc.continuous_form(ctrl)
     cmap = fc.CycleMap(cont, b_c=b_c, learn=True, gate=True)
@@ -177,7 +177,7 @@ def task3_stable(ctx):
              "of the gating. For the default strategy and the thesis's soft-max, also the "
              "cycle map of the whole slow state with learning on (boundary layers off, so "
              "that it is differentiable): the most active modes (largest |mu - 1|, Arnoldi "
-             "on monodromy-vector products) and the exact (lambda, sigma^2) block; weight "
+             "on monodromy-vector products) and the whole (lambda, sigma^2) block; weight "
              "directions the reaches do not excite keep |mu| = 1 (neutral: the networks "
              "are over-parameterised). Context cue (cued strategy only): 0 without field, "
              "1 in the curl field.")
