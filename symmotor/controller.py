@@ -322,7 +322,11 @@ class Controller:
                 state, d = list(out[:-1]), out[-1]
                 diags.append(d)
             ins = [s, *Ws, *Vs, lam, sig2, z, target, Wk, hyper]
-            fn = ca.Function("controller_move", ins, [*state, ca.horzcat(*diags)])
+            names = step.name_in()
+            names_in = [n for n in names if n != "t"]
+            names_out = [n + "_final" for n in names[:len(state)]] + ["diag"]
+            fn = ca.Function("controller_move", ins, [*state, ca.horzcat(*diags)],
+                             names_in, names_out)
             self._fns[key] = compiled(fn) if jit else fn
         return self._fns[key]
 
