@@ -12,7 +12,7 @@ continuous coupled system of chapter 8:
 ``step(lam, sig2, sq_err, z, cue, p, dt) -> (lam', sig2', z')``
     the 5 ms update; an Euler step of ``rates`` unless a strategy needs a form that keeps
     lambda on the simplex for any error (its first-order expansion in ``dt`` is ``rates``);
-``learning_gain(lam, z, p)``
+``learning_gain(lam, z, sq_err, p)``
     the per-module factor that gates learning (``lam`` in the thesis, (5.10), (8.4));
 ``fd_error``
     ``"blended"`` (5.10) or ``"own"``: which error the forward models learn from
@@ -31,7 +31,7 @@ from .params import check_positive
 
 __all__ = ["GatingParams", "Softmax", "Fixed", "Bayes", "Consolidating", "Cued",
            "STRATEGIES", "register", "get", "soft_max", "neg_log_likelihood",
-           "competent_use"]
+           "competence", "competent_use"]
 
 STRATEGIES: dict = {}
 
@@ -67,8 +67,8 @@ class GatingParams:
     switch_rate : float
         HMM context-switch rate q [1/s] (prior probability of a switch per second).
     usage_scale : float
-        Consolidation: seconds of competent use after which a module learns at half
-        rate [s].
+        Consolidation: seconds of competent use after which a module that misses the
+        present data learns at half rate [s].
     competence_sq_err : float
         Consolidation counts use as competent in proportion to
         ``exp(-sq_err / (2 competence_sq_err))`` [m^2/s^4]: a module consolidates what it
@@ -119,7 +119,7 @@ class _Strategy:
         """Initial value of the strategy's own state."""
         return np.zeros(self.n_state(n))
 
-    def learning_gain(self, lam, z, p):
+    def learning_gain(self, lam, z, sq_err, p):
         """Per-module learning gate: the responsibility itself, (5.10)/(8.4)."""
         return lam
 
@@ -145,9 +145,14 @@ class Softmax(_Strategy):
         return dlam, _variance_rate(lam, sig2, sq_err, p), z
 
 
+def competence(sq_err, p):
+    """Present competence ``exp(-sq_err_i / (2 competence_sq_err))`` in [0, 1]."""
+    return ca.exp(-sq_err / (2 * p.competence_sq_err))
+
+
 def competent_use(lam, sq_err, p):
-    """Rate of competent use ``lam_i exp(-sq_err_i / (2 competence_sq_err))`` [s/s]."""
-    return lam * ca.exp(-sq_err / (2 * p.competence_sq_err))
+    """Rate of competent use ``lam_i`` times :func:`competence` [s/s]."""
+    return lam * competence(sq_err, p)
 
 
 @register
@@ -206,7 +211,7 @@ class Bayes(_Strategy):
     name = "bayes"
     fd_error = "own"
 
-    def learning_gain(self, lam, z, p):
+    def learning_gain(self, lam, z, sq_err, p):
         """Sharpened posterior gate ``lam ** gate_power``."""
         return lam ** p.gate_power
 
@@ -240,10 +245,12 @@ class Bayes(_Strategy):
 @register
 class Consolidating(Bayes):
     """:class:`Bayes` plus consolidation (thesis 9.2): module i learns at the rate
-    ``lam_i ** gate_power / (1 + z_i / usage_scale)`` where
-    ``dz_i = lam_i exp(-sq_err_i / (2 competence_sq_err))`` accumulates its competent use,
-    so trained modules become harder to change while a new module learns at full rate
-    until it predicts well (synaptic consolidation after learning)."""
+    ``lam_i ** gate_power / (1 + m_i z_i / usage_scale)`` where
+    ``dz_i = lam_i c_i`` accumulates its competent use, ``c_i = exp(-sq_err_i /
+    (2 competence_sq_err))`` is its present competence and ``m_i = 1 - c_i`` its present
+    miss. A trained module is thus hard to change by data it does not explain (a new
+    context arriving before the responsibilities have switched) but keeps refining what
+    it does explain, and a new module learns at full rate until it predicts well."""
 
     name = "consolidating"
 
@@ -254,9 +261,10 @@ class Consolidating(Bayes):
     def _z_rate(self, lam, z, cue, p, sq_err):
         return competent_use(lam, sq_err, p)
 
-    def learning_gain(self, lam, z, p):
-        """The sharpened gate divided by the consolidation factor."""
-        return lam ** p.gate_power / (1 + z / p.usage_scale)
+    def learning_gain(self, lam, z, sq_err, p):
+        """The sharpened gate divided by the consolidation factor, which acts in
+        proportion to how badly the module explains the present data."""
+        return lam ** p.gate_power / (1 + (1 - competence(sq_err, p)) * z / p.usage_scale)
 
 
 @register
