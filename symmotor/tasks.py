@@ -106,10 +106,12 @@ def load_controller(ctrl, path):
 
 def _fingerprint(ctrl, spec, tp):
     """Hash of everything that determines a training run: schedule, targets, controller
-    and gating constants, strategy, and the starting weights and gating state."""
+    and gating constants, the step's equations (its serialised CasADi Function, so a
+    change of code invalidates old checkpoints), and the starting weights and state."""
     h = hashlib.sha256()
     h.update(repr((asdict(spec), tp, ctrl.params, ctrl.strategy.name, ctrl.move,
                    ctrl.arm_params)).encode())
+    h.update(ctrl.step_function().serialize().encode())
     for arr in _state_arrays(ctrl).values():
         h.update(np.ascontiguousarray(arr).tobytes())
     if ctrl.ik is not None:
