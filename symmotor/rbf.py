@@ -543,6 +543,13 @@ class RBFNet:
             cache[key] = f.map(f"{f.name()}_map{n}", "serial", n, list(reduce_in), [])
         return cache[key]
 
+    def _targets(self, targets, n):
+        """``targets`` checked finite and reshaped to (n, n_out), or a ValueError."""
+        t = check_finite("targets", targets)
+        if t.size != n * self.n_out:
+            raise ValueError(f"targets must have shape ({n}, {self.n_out}), got {t.shape}")
+        return t.reshape(n, self.n_out)
+
     def predict(self, u):
         """Outputs ``W g(u)`` for inputs ``u``; out-of-domain inputs are counted in
         :attr:`stats`, never clipped.
@@ -600,11 +607,7 @@ class RBFNet:
             Naming the step size if the weights become non-finite (weights unchanged).
         """
         u2 = self._inputs(u)
-        t2 = check_finite("targets", targets)
-        if t2.size != len(u2) * self.n_out:
-            raise ValueError(f"targets must have shape ({len(u2)}, {self.n_out}), "
-                             f"got {t2.shape}")
-        t2 = t2.reshape(len(u2), self.n_out)
+        t2 = self._targets(targets, len(u2))
         run = self.__dict__.get("_pass")
         if run is None:
             run = self.__dict__["_pass"] = CompiledPass(self.step_function, 1, 2)
@@ -632,11 +635,7 @@ class RBFNet:
             ``self``, with the fitted weights.
         """
         G = self.activations(u)
-        T = check_finite("targets", targets)
-        if T.size != len(G) * self.n_out:
-            raise ValueError(f"targets must have shape ({len(G)}, {self.n_out}), "
-                             f"got {T.shape}")
-        T = T.reshape(len(G), self.n_out)
+        T = self._targets(targets, len(G))
         if ridge > 0:
             A = G.T @ G + ridge * np.eye(G.shape[1])
             self.W = np.linalg.solve(A, G.T @ T).T
