@@ -32,16 +32,6 @@ def _memory():
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
-def _cluster(n):
-    import logging
-
-    from dask.distributed import Client, LocalCluster
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=None, host="127.0.0.1",
-                           silence_logs=logging.ERROR)
-    return cluster, Client(cluster)
-
-
 def _round_trips(client, n):
     """Median and p90 of one no-op's submit-to-result time, and per-job time in a batch."""
     client.submit(_noop, -1, pure=False).result()
@@ -77,10 +67,10 @@ def bench(section="openloop", jobs=8, workers=(1, 2), noop=40, quick=True):
            "in_process_section_s": warm_s, "runs": {}}
     for n in workers:
         t0 = time.time()
-        cluster, client = _cluster(n)
-        client.register_plugin(sweep._preload(), name="symmotor-sweep-preload")
-        startup = time.time() - t0
-        try:
+        with sweep.dask_client(workers=n) as client:
+            sweep.preload(client)
+            client.run(_noop, 0)
+            startup = time.time() - t0
             out = base / f"workers-{n}"
             t0 = time.time()
             summary = sweep.run_sweep(plan, out, client=client, progress=False)
@@ -105,9 +95,6 @@ def bench(section="openloop", jobs=8, workers=(1, 2), noop=40, quick=True):
                 run["store_rewrite_s"] = time.time() - t0
                 run["store_variables"] = len(ds.data_vars)
             res["runs"][str(n)] = run
-        finally:
-            client.close()
-            cluster.close()
     one = res["runs"].get("1")
     for n, run in res["runs"].items():
         if one and n != "1":

@@ -9,6 +9,7 @@ import pytest
 from derivcheck import check_derivatives
 from symmotor.networks.rbf import (CompiledPass, DomainStats, Grid, RBFNet, step_size,
                                    train_pass_with)
+from symmotor.util.codegen import jit_available
 from symmotor.util.io import read_checked_npz, write_checked_npz
 
 GRID = Grid((-1.0, 0.0), (2.0, 3.0), (4, 5))
@@ -345,3 +346,54 @@ def test_an_empty_batch_gives_an_empty_batch():
     assert (net.W == 1).all() and net.stats.evaluated == 0
     with pytest.raises(ValueError, match="at least one sample"):
         net.fit_lstsq(none, np.zeros((0, 2)))
+
+
+def _chunked(run):
+    """The same pass through the chunked mapaccum fold (the no-compiler path)."""
+    twin = CompiledPass(run.step, run.n_state, run.n_sample, chunk=run.chunk)
+    twin.__dict__["fold"] = None
+    return twin
+
+
+@pytest.mark.skipif(not jit_available(), reason="needs a C compiler")
+@pytest.mark.parametrize("which", ["fk", "distal", "joint"])
+def test_c_fold_equals_chunked_fold_bit_for_bit(which):
+    from symmotor.model.arm import Arm
+    from symmotor.networks.kinematics import (KinematicParams, distal_step_function,
+                                              init_ik, joint_step_function, new_fk_net,
+                                              new_ik_net, workspace_mesh)
+    kp = KinematicParams(mesh=0.02)
+    fk, ik = new_fk_net(kp), init_ik(new_ik_net(kp), kp)
+    rng = np.random.default_rng(5)
+    fk.W = 0.1 * rng.standard_normal(fk.W.shape)
+    X = workspace_mesh(kp)[rng.permutation(len(workspace_mesh(kp)))]
+    Q = Arm().ik(X)
+    if which == "fk":
+        run = CompiledPass(fk.step_function, 1, 2, chunk=64)
+        args = ([fk.W], [Q, X], [1.0, 0.0, 0.0])
+    elif which == "distal":
+        run = CompiledPass(distal_step_function(fk, ik, None, "arm"), 1, 1, chunk=64)
+        args = ([ik.W], [X], [fk.W, 1.0])
+    else:
+        run = CompiledPass(joint_step_function(fk, ik, None, "arm", "mesh"), 2, 2, chunk=64)
+        args = ([fk.W, ik.W], [X, Q], [1.0, 1.0])
+    assert run.fold is not None and len(X) % run.chunk  # a padded last chunk
+    state, outs = run(*args)
+    state0, outs0 = _chunked(run)(*args)
+    for a, b in zip(state + outs, state0 + outs0):
+        assert a.shape == b.shape and a.flags.f_contiguous == b.flags.f_contiguous
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.skipif(not jit_available(), reason="needs a C compiler")
+def test_c_fold_divergence_names_the_same_samples():
+    net = RBFNet(GRID, 2)
+    u = _inside(GRID, 300, 12)
+    t = np.full((300, 2), 1e10)
+    run = CompiledPass(net.step_function, 1, 2, chunk=16)
+    messages = []
+    for r in (run, _chunked(run)):
+        with pytest.raises(ValueError) as info:
+            r([net.W], [u, t], [1e300, 0.0, 0.0], {"alpha": 1e300})
+        messages.append(str(info.value))
+    assert messages[0] == messages[1] and "samples 0..15" in messages[0]

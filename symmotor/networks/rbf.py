@@ -13,9 +13,10 @@ training go through ``casadi.Function`` objects built from those expressions.
 
 Online training, (3.5)-(3.6), is a step Function folded over the samples of a pass.
 :class:`CompiledPass` does that for any step ``(weights..., sample..., params...) ->
-(weights_next..., per-sample outputs...)``: a ``mapaccum`` over fixed-size chunks of
-samples, compiled once to C (:func:`symmotor.util.codegen.compiled`), with only the final
-weights returned. :meth:`RBFNet.train_pass` is the supervised case; the distal teacher
+(weights_next..., per-sample outputs...)``: CasADi's C of the step called once per sample
+by one compiled loop (:class:`symmotor.util.codegen.FoldKernel`), or without a compiler a
+``mapaccum`` over fixed-size chunks of samples; the two give the same numbers, bit for
+bit, and only the final weights are returned. :meth:`RBFNet.train_pass` is the supervised case; the distal teacher
 (3.9) of :mod:`symmotor.kinematics` uses the same machinery.
 
 Weights are a matrix ``W`` of shape (n_out, n_nodes); in flat state vectors they are
@@ -266,16 +267,17 @@ def _default_chunk(state_numel):
 
 
 class CompiledPass:
-    """One online pass: a step Function folded over samples in order (``mapaccum``).
+    """One online pass: a step Function folded over samples in order.
 
     The step has signature ``(state_0..state_{k-1}, sample_0.., param_0..) ->
     (state_next_0..state_next_{k-1}, out_0..)``; the first ``n_state`` inputs and outputs
     are the accumulated weights, the sample inputs are column vectors (one per sample),
-    the params are the same for every sample (step sizes, frozen weights). The pass runs
-    in chunks of a fixed size ``chunk``: each chunk is one compiled C call (a masked
-    ``mapaccum`` returning only the last weights), and the last chunk is padded with
-    inactive copies of its final sample, so one compiled object serves any number of
-    samples. Compilation is cached by :func:`symmotor.util.codegen.compiled`.
+    the params are the same for every sample (step sizes, frozen weights). With a C
+    compiler the whole pass is one call of a :class:`symmotor.util.codegen.FoldKernel`
+    (the step's generated C in a loop), the weights checked for non-finite numbers every
+    ``chunk`` samples. Without one it runs in chunks of ``chunk`` samples, each an
+    interpreted masked ``mapaccum`` whose last chunk is padded with inactive copies of
+    its final sample. Both give the same numbers, bit for bit; compilation is cached.
 
     Parameters
     ----------
@@ -287,8 +289,9 @@ class CompiledPass:
         Number of per-sample inputs after the state; the rest are params. Default: all
         remaining inputs are per-sample.
     chunk : int, optional
-        Samples per compiled call; default a power of two <= 1024 chosen so that the
-        weight history of a chunk stays below 2e6 numbers.
+        Samples between checks of the weights (and per ``mapaccum`` call without a
+        compiler); default a power of two <= 1024 chosen so that the weight history of
+        a chunk stays below 2e6 numbers.
     name : str, optional
         Name of the generated Function and used in messages (default ``step.name()``).
     """
@@ -334,6 +337,22 @@ class CompiledPass:
         last = [res[i][:, -f.size2_in(i):] for i in range(ns)]
         chunk_f = ca.Function(f"{self.name}_pass{n}", [*S, *X, *P, A], [*last, *res[ns:]])
         return compiled(chunk_f)
+
+    @cached_property
+    def fold(self):
+        """The :class:`symmotor.util.codegen.FoldKernel` of the step (one C loop over
+        the samples, the same arithmetic as the chunked fold), or ``None`` without a C
+        compiler; the chunks of :attr:`function` are used then."""
+        from symmotor.util.codegen import FoldKernel, jit_available
+        return FoldKernel(self.step, self.n_state, self.n_sample) if jit_available() else None
+
+    def _diverged(self, a, b, chunk_outs, rates):
+        largest = max((np.nanmax(np.abs(y)) for y in chunk_outs if y.size),
+                      default=float("nan"))
+        what = ", ".join(f"{k}={v}" for k, v in (rates or {}).items()) or "(none)"
+        raise ValueError(
+            f"{self.name}: weights became non-finite with step size {what} in "
+            f"samples {a}..{b - 1} (largest |output| in the chunk {largest:.3g})")
 
     def __call__(self, state, samples, params=(), rates=None):
         """Run the pass.
@@ -389,6 +408,13 @@ class CompiledPass:
                 raise ValueError(f"{self.name}: params[{j}] must have shape "
                                  f"{f.size_in(ns + nx + j)}, got {p.shape}")
             P.append(p.reshape(f.size_in(ns + nx + j), order="F"))
+        fold = self.fold
+        if fold is not None:
+            new, outs, bad = fold(S, X, P, check_every=self.chunk)
+            if bad is None:  # column-major, as the chunks' concatenation (same reductions)
+                return new, [np.asfortranarray(y) for y in outs]
+            a, b = bad * self.chunk, min((bad + 1) * self.chunk, N)
+            self._diverged(a, b, [y[a:b] for y in outs], rates)
         outs = [[] for _ in range(f.n_out() - ns)]
         n = self.chunk
         for a in range(0, N, n):
@@ -412,12 +438,7 @@ class CompiledPass:
                 y = np.asarray(res[ns + j], float).reshape(r, n, c).transpose(1, 2, 0)
                 chunk_outs.append(y.reshape(n, r * c)[: b - a])
             if not all(np.all(np.isfinite(w)) for w in new):
-                largest = max((np.nanmax(np.abs(y)) for y in chunk_outs if y.size),
-                              default=float("nan"))
-                what = ", ".join(f"{k}={v}" for k, v in (rates or {}).items()) or "(none)"
-                raise ValueError(
-                    f"{self.name}: weights became non-finite with step size {what} in "
-                    f"samples {a}..{b - 1} (largest |output| in the chunk {largest:.3g})")
+                self._diverged(a, b, chunk_outs, rates)
             S = new
             for j, y in enumerate(chunk_outs):
                 outs[j].append(y)

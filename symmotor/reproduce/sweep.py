@@ -56,7 +56,7 @@ from pathlib import Path
 from symmotor.reproduce.report import PlanError, check_plan
 from symmotor.util.io import json_default, write_atomic
 
-__all__ = ["SweepPlan", "SweepFailed", "parse_seeds", "parse_grid", "parse_sweep",
+__all__ = ["SweepPlan", "SweepFailed", "dask_client", "preload", "parse_seeds", "parse_grid", "parse_sweep",
            "fingerprint", "run_job", "run_sweep", "flatten", "build_dataset",
            "write_store", "load_store", "completed", "Criterion", "parse_criterion", "summarise",
            "write_report", "MAX_LIST"]
@@ -694,9 +694,11 @@ class _Progress:
             self.bar.close()
 
 
-def _preload(imports=()):
-    """A worker plugin that imports the sections (and ``imports``) when a worker starts,
-    so a job's wall time is its own and a restarted worker is ready too."""
+def preload(client, imports=()):
+    """Register on ``client`` a worker plugin that imports the sections (and ``imports``)
+    when a worker starts, so a job's wall time is its own and a restarted worker is ready
+    too. ``run_sweep`` does this itself; call it first to keep worker start-up out of a
+    timing."""
     from distributed import WorkerPlugin
 
     class Preload(WorkerPlugin):
@@ -715,11 +717,11 @@ def _preload(imports=()):
             except Exception:  # noqa: BLE001  (the job reports it)
                 pass
 
-    return Preload(imports)
+    client.register_plugin(Preload(imports), name=Preload.name)
 
 
 @contextlib.contextmanager
-def _client(workers=None, scheduler=None):
+def dask_client(workers=None, scheduler=None):
     """A dask client: on ``scheduler`` (an address or a scheduler file), else on a local
     cluster of ``workers`` single-threaded worker processes (localhost, no dashboard).
 
@@ -859,8 +861,8 @@ def _execute(plan, specs, todo, records, store, progress, workers, scheduler, cl
     from dask.distributed import as_completed
     with contextlib.ExitStack() as stack:
         if client is None:
-            client = stack.enter_context(_client(workers, scheduler))
-        client.register_plugin(_preload(plan.imports), name="symmotor-sweep-preload")
+            client = stack.enter_context(dask_client(workers, scheduler))
+        preload(client, plan.imports)
         futures = {}
         for spec in todo:
             fut = client.submit(run_job, spec, key=f"symmotor-sweep-{spec['fingerprint']}",

@@ -267,7 +267,7 @@ def kinematics(ctx):
         f"start; the inverse net by the distal teacher (3.9) with alpha_ik = "
         f"{kp.alpha_ik:g} (the thesis gives no value; alpha_fk's is used). The distal "
         "gradient (d psi/dW)^T (d phi_fk/d theta)^T e is formed by reverse-mode AD of the "
-        "composed CasADi expression and each pass is one compiled mapaccum fold. "
+        "composed CasADi expression and each pass is one compiled loop over the samples. "
         f"Validation: the {len(V)} centres of the mesh's cells, never trained on; "
         "RMS per axis of x - phi_fk(IK(x)) and of x_d - L(psi_ik(x_d)) with the exact "
         "forward kinematics (4.1).")
