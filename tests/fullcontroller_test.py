@@ -18,6 +18,7 @@ from symmotor.analysis import atrest, cyclemap
 from symmotor.control.controller import Controller
 from symmotor.model.params import MoveParams
 from symmotor.recipes import empty_module
+from symmotor.util.codegen import jit_available
 
 HOME = np.array([0.0, 0.35])
 
@@ -90,6 +91,20 @@ def cycle():
     ctrl = atrest.continuous_form(make(move=move))
     goals = HOME + 0.2 * np.array([[0.0, 1.0], [1.0, 0.0]])
     return cyclemap.CycleMap(ctrl, goals=goals)
+
+
+@pytest.mark.skipif(not jit_available(), reason="needs a C compiler")
+def test_cycle_reaches_in_the_kernel_equal_the_compiled_move_bit_for_bit(cycle):
+    assert cycle.move == cycle._kernel_reach
+    y = cycle.with_state(cycle.pack(), lam=[0.6, 0.4])
+    compiled_move = cycle._functions("move")
+    for g in cycle.goals:
+        target = np.r_[cycle.start, g]
+        ref = np.asarray(compiled_move(y, target, cycle.Wk, cycle.hyper), float).ravel()
+        got = cycle.move(y, target, cycle.Wk, cycle.hyper)
+        np.testing.assert_array_equal(got, ref)
+        assert not np.array_equal(got, y)
+        y = got
 
 
 @pytest.mark.slow

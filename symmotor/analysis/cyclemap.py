@@ -70,7 +70,7 @@ from symmotor.control.protocol import reach_pairs
 from symmotor.model.arm import Arm
 from symmotor.model.params import TargetParams, check_finite
 from symmotor.model.trajectory import targets as centre_out_targets
-from symmotor.util.codegen import compiled
+from symmotor.util.codegen import compiled, jit_available
 
 __all__ = ["CycleMap", "iterate_cycles", "CycleSpectrum", "cycle_spectrum",
            "PeriodicCycle", "periodic_cycle", "lambda_cycle_map", "lambda_fixed_point"]
@@ -103,8 +103,10 @@ class CycleMap:
     gate : bool
         Responsibility and variance dynamics on.
     jit : bool
-        Compile the per-reach map and its forward sensitivity (cached by
-        :func:`symmotor.util.codegen.compiled`); otherwise interpreted.
+        Run the reaches in the controller's in-place kernel (``move_function(jit=
+        "kernel")``, bit-identical to the interpreted step) and compile their forward
+        sensitivity (cached by :func:`symmotor.util.codegen.compiled`); otherwise both
+        interpreted.
     """
 
     def __init__(self, ctrl: Controller, field=None, goals=None, start=None, learn=True,
@@ -127,7 +129,8 @@ class CycleMap:
         self.hyper = ctrl.hyper(field, learn=learn, gate=gate)
         self.field = dict(field or {})
         self._jit = bool(jit)
-        self.move = self._functions("move")
+        self._kernel = ctrl.move_function(jit="kernel") if jit and jit_available() else None
+        self.move = self._functions("move") if self._kernel is None else self._kernel_reach
         self._tangent = None
         self.products = 0
 
@@ -158,6 +161,17 @@ class CycleMap:
             f = ca.Function("cycle_move_jvp", [y, tgt, Wk, hy, dy],
                             [yn, ca.jtimes(yn, y, dy)])
         return compiled(f) if self._jit else f
+
+    def _kernel_reach(self, y, target, Wk, hyper):
+        """One reach of the slow state through the controller's in-place kernel (the
+        same numbers as the compiled ``cycle_move``, bit for bit)."""
+        mv, parts, k = self._kernel.step, [], 0
+        for i in range(1, 4 + 2 * self.ctrl.n):
+            n = mv.numel_in(i)
+            parts.append(np.reshape(y[k:k + n], mv.size_in(i), order="F"))
+            k += n
+        out = self._kernel(self.s0, *parts, target, Wk, hyper)
+        return np.concatenate([np.ravel(o, order="F") for o in out[1:-1]])
 
     @property
     def tangent(self):
