@@ -55,6 +55,8 @@ Usage
 """
 from __future__ import annotations
 
+import concurrent.futures
+import os
 import time
 from dataclasses import dataclass
 
@@ -132,6 +134,7 @@ class CycleMap:
         self._kernel = ctrl.move_function(jit="kernel") if jit and jit_available() else None
         self.move = self._functions("move") if self._kernel is None else self._kernel_reach
         self._tangent = None
+        self._pool = None
         self.products = 0
 
     def _symbolic_move(self):
@@ -161,6 +164,16 @@ class CycleMap:
             f = ca.Function("cycle_move_jvp", [y, tgt, Wk, hy, dy],
                             [yn, ca.jtimes(yn, y, dy)])
         return compiled(f) if self._jit else f
+
+    def _both(self, a, b):
+        """``(Phi(a), Phi(b))``; the kernel releases the interpreter lock, so with it the
+        two cycles run in two threads (on two cores when there are)."""
+        if self._kernel is None or (os.cpu_count() or 1) < 2:
+            return self(a), self(b)
+        if self._pool is None:
+            self._pool = concurrent.futures.ThreadPoolExecutor(2, "cyclemap")
+        fb = self._pool.submit(self, b)
+        return self(a), fb.result()
 
     def _kernel_reach(self, y, target, Wk, hyper):
         """One reach of the slow state through the controller's in-place kernel (the
@@ -279,7 +292,8 @@ class CycleMap:
                 if nd == 0:
                     return np.zeros_like(d)
                 v = d / nd
-                return nd * (self(y + step * v) - self(y - step * v)) / (2 * step)
+                plus, minus = self._both(y + step * v, y - step * v)
+                return nd * (plus - minus) / (2 * step)
             for yk, g in zip(ys[:-1], self.goals):
                 d = np.asarray(self.tangent(yk, np.r_[self.start, g], self.Wk, self.hyper,
                                             d)[1], float).ravel()
