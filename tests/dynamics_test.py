@@ -13,6 +13,7 @@ from symmotor.model.fields import channel_field, curl_field
 from symmotor.model.plant import Plant
 from symmotor.networks.rbf import RBFNet
 from symmotor.model.simulate import openloop_reaches
+from symmotor.util.codegen import jit_available
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +66,15 @@ def test_compiled_and_interpreted_moves_agree(small):
     goal = interp.goals[2]
     Wi, ri = interp.run_move(W0, goal, field={"b_c": 40.0}, tol=0.05)
     Wc, rc = comp.run_move(W0, goal, field={"b_c": 40.0}, tol=0.05)
-    np.testing.assert_allclose(np.asarray(Wc), np.asarray(Wi), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(rc, ri, rtol=1e-12, atol=1e-12)
+    if jit_available():
+        assert comp.kernel is not None and interp.kernel is None
+    # the in-place kernel repeats the interpreted move bit for bit
+    np.testing.assert_array_equal(np.asarray(Wc), np.asarray(Wi))
+    np.testing.assert_array_equal(rc, ri)
+    vi, vc = interp.validation_run(Wc), comp.validation_run(Wc)
+    for key in ("inputs", "xdd", "xdd_hat"):
+        np.testing.assert_array_equal(vc[key], vi[key])
+        assert vc[key].strides == vi[key].strides  # same layout, so the same reductions
     assert np.count_nonzero(ri[dyn.REC["rate"]]) > 0  # it did learn
 
 

@@ -19,8 +19,10 @@ Everything runs inside CasADi:
     the step folded over a whole reach (240 chained calls in one MX graph, or
     ``mapaccum``); only the last weights come back.
 :class:`ForwardDynamicsTrainer`
-    compiles the move once (:func:`symmotor.util.codegen.compiled`, cached; interpreted
-    fallback), trains over random target sets, validates often and keeps the best weights.
+    runs reaches in an in-place kernel of the step
+    (:class:`symmotor.util.codegen.InplaceKernel`, cached; the interpreted move without a
+    compiler; both give the same numbers), trains over random target sets, validates
+    often and keeps the best weights.
 
 Input order of the forward model is :data:`FD_INPUTS`, ``(x, y, xdot, ydot, u1, u2)``;
 of the inverse dynamic model (5.3) :data:`ID_INPUTS`, ``(x, y, xdot, ydot, x_d, y_d)``.
@@ -30,6 +32,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field as dc_field
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -444,9 +447,11 @@ class ForwardDynamicsTrainer:
     params : ForwardDynamicsParams, optional
         Training set-up (thesis defaults: 729 nodes, alpha 0.2, tol 0.17, 800 moves).
     compile : bool
-        Use :func:`symmotor.util.codegen.compiled` for the move and the activation map (cached
-        gcc build); ``False`` keeps the interpreted CasADi Functions. Without a compiler
-        ``compiled`` falls back to the interpreted ones by itself.
+        Run reaches in an in-place kernel of the step (:attr:`kernel`,
+        :func:`symmotor.util.codegen.inplace_kernel`: bit-identical to the interpreted
+        move) and compile the activation map (cached gcc builds); ``False`` keeps the
+        interpreted CasADi Functions. Without a compiler both fall back to the
+        interpreted ones by themselves.
     name : str, optional
         Network name (default ``fd<n_nodes>``).
     form : {"chain", "mapaccum"}
@@ -456,19 +461,28 @@ class ForwardDynamicsTrainer:
     def __init__(self, params: ForwardDynamicsParams | None = None, compile=True,
                  name=None, form="chain"):
         from symmotor.model.arm import Arm
-        from symmotor.util.codegen import compiled
+        from symmotor.util.codegen import compiled, inplace_kernel
         self.params = p = params or ForwardDynamicsParams()
         self.net = RBFNet(fd_grid(p.nodes, p.width), 2, name=name or f"fd{p.n_nodes}")
         self.step = fd_step_function(self.net, p.plant, p.move, p.substeps)
         self.move_interpreted = fd_move_function(self.step, p.move, form)
         self._compile = bool(compile)
         self._compiled = compiled
-        self.move = compiled(self.move_interpreted) if compile else self.move_interpreted
+        self.kernel = inplace_kernel(self.step, p.move.dt, p.move.n_steps) \
+            if compile else None
         self.center = np.asarray(p.targets.center, float)
         self.s0 = np.r_[Arm(p.plant.arm).ik(self.center), 0.0, 0.0]
         self.goals = targets(p.targets)
         self.goals_rotated = validation_targets(p.targets)
         self._act = {}
+
+    @cached_property
+    def move(self):
+        """The reach Function (:func:`fd_move_function`), compiled unless
+        ``compile=False``; :meth:`run_move` runs :attr:`kernel` instead when there is one
+        (the same numbers)."""
+        return self._compiled(self.move_interpreted) if self._compile \
+            else self.move_interpreted
 
     # -- one reach --------------------------------------------------------------------
     def run_move(self, W, goal, alpha=None, tol=None, ramp=None, field=None):
@@ -494,9 +508,13 @@ class ForwardDynamicsTrainer:
             Per-sample record, rows :data:`REC`.
         """
         p = self.params
-        out = self.move(self.s0, W, self.center, np.asarray(goal, float),
-                        self._p_field(field), p.alpha if alpha is None else alpha,
-                        p.tol if tol is None else tol, p.ramp if ramp is None else ramp)
+        args = (self.s0, W, self.center, np.asarray(goal, float), self._p_field(field),
+                p.alpha if alpha is None else alpha, p.tol if tol is None else tol,
+                p.ramp if ramp is None else ramp)
+        if self.kernel is not None:
+            out = self.kernel(*args)
+            return ca.DM(out[1]), out[2]
+        out = self.move(*args)
         return out[1], np.asarray(out[2])
 
     def _p_field(self, field):
@@ -560,8 +578,9 @@ class ForwardDynamicsTrainer:
         """The 16 validation reaches (8 targets, then the 8 rotated 22.5 deg clockwise,
         section 7.4.1) with the net's estimate along them, without learning.
 
-        One mapped call of the compiled move with ``alpha = 0``: the time history of the
-        estimate during reaching movements, as the thesis validates.
+        The reaches with ``alpha = 0`` (in the kernel, or one mapped call of the move
+        without a compiler): the time history of the estimate during reaching
+        movements, as the thesis validates.
 
         Parameters
         ----------
@@ -577,9 +596,13 @@ class ForwardDynamicsTrainer:
         """
         goals = self._val_goals()
         p = self.params
-        out = self._val_move()(self.s0, W, self.center, goals.T,
-                               self._p_field(field), 0.0, p.tol, p.ramp)
-        rec = np.asarray(out[2]).reshape(_N_REC, len(goals), -1).transpose(1, 2, 0)
+        if self.kernel is not None:  # laid out as the mapped move's (_N_REC, 16 T) record
+            rec = np.hstack([self.kernel(self.s0, W, self.center, g, self._p_field(field),
+                                         0.0, p.tol, p.ramp)[2] for g in goals])
+        else:
+            rec = np.asarray(self._val_move()(self.s0, W, self.center, goals.T,
+                                              self._p_field(field), 0.0, p.tol, p.ramp)[2])
+        rec = rec.reshape(_N_REC, len(goals), -1).transpose(1, 2, 0)
         return {"goals": goals, "inputs": rec[..., REC["input"]],
                 "xdd": rec[..., REC["xdd"]], "xdd_hat": rec[..., REC["xdd_hat"]]}
 
