@@ -55,6 +55,23 @@ def test_only_keeps_other_sections_and_report_is_merged(tmp_path):
     assert md.index("## Title a") < md.index("## Title b")
 
 
+def test_report_ends_with_the_wall_time_of_each_section(tmp_path):
+    import time
+
+    def slow(ctx):
+        time.sleep(0.2)
+        return {}
+    reg = registry(a=_ok(1.0), b=slow)
+    run_sections(["a", "b"], tmp_path, registry=reg)
+    _, parts, md = load(tmp_path)
+    assert parts["b"]["wall_s"] >= 0.2 > parts["a"]["wall_s"]
+    table = md[md.index("## Wall time per section"):]
+    rows = [line.split("|")[1:3] for line in table.splitlines()[4:]]
+    assert [r[0].strip() for r in rows] == ["a", "b", "all of the above"]
+    walls = [float(r[1]) for r in rows]
+    assert walls[2] == pytest.approx(walls[0] + walls[1], abs=0.11) and walls[1] >= 0.2
+
+
 def test_failure_is_recorded_and_the_rest_still_runs(tmp_path):
     reg = registry(a=_ok(1.0), boom=_raise(RuntimeError("kaput\nsecond line")), c=_ok(3.0))
     run_sections(["boom"], tmp_path, registry=registry(boom=_ok(9.0)))  # an older success

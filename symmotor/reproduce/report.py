@@ -334,8 +334,9 @@ def render_report(parts, registry=None):
     ----------
     parts : dict
         Section name -> report part (``OUT/report_parts.json``: ``title``, ``quick``,
-        ``seed``, ``options``, ``rows``, ``notes``, ``figures``, and ``traceback`` for a
-        failed section).
+        ``seed``, ``options``, ``rows``, ``notes``, ``figures``, ``wall_s`` (the
+        section's wall time, tabled at the end), and ``traceback`` for a failed
+        section).
     registry : dict, optional
         Section name -> :class:`Section`, for the order (default :data:`SECTIONS`).
     """
@@ -365,6 +366,12 @@ def render_report(parts, registry=None):
                       "report_parts.json).\n"]
         lines += [text + "\n" for text in part["notes"]]
         lines += [f"![{cap or path}]({path})\n\n{cap}\n" for path, cap in part["figures"]]
+    walls = [(n, parts[n]["wall_s"]) for n in order if "wall_s" in parts[n]]
+    if walls:
+        lines += ["", "## Wall time per section", "", "| section | wall time [s] |",
+                  "|---|---|"]
+        lines += [f"| {n} | {w:.1f} |" for n, w in walls]
+        lines += [f"| all of the above | {sum(w for _, w in walls):.1f} |"]
     return "\n".join(lines) + "\n"
 
 
@@ -477,4 +484,6 @@ def _run_one(ctx, sec, options, registry, interrupted, failures):
         ctx.log(f"failed after {time.time() - t0:.1f} s: {type(exc).__name__}: "
                 f"{_one_line(exc)}")
     ctx.results[name] = res
-    return _merge(ctx.out, name, res, ctx._part(name, sec.title, own, tb), registry)
+    part = ctx._part(name, sec.title, own, tb)
+    part["wall_s"] = time.time() - t0
+    return _merge(ctx.out, name, res, part, registry)
