@@ -55,8 +55,6 @@ Usage
 """
 from __future__ import annotations
 
-import concurrent.futures
-import os
 import time
 from dataclasses import dataclass
 
@@ -73,6 +71,7 @@ from symmotor.model.arm import Arm
 from symmotor.model.params import TargetParams, check_finite
 from symmotor.model.trajectory import targets as centre_out_targets
 from symmotor.util.codegen import compiled, jit_available
+from symmotor.util.parallel import thread_map
 
 __all__ = ["CycleMap", "iterate_cycles", "CycleSpectrum", "cycle_spectrum",
            "PeriodicCycle", "periodic_cycle", "lambda_cycle_map", "lambda_fixed_point"]
@@ -134,7 +133,6 @@ class CycleMap:
         self._kernel = ctrl.move_function(jit="kernel") if jit and jit_available() else None
         self.move = self._functions("move") if self._kernel is None else self._kernel_reach
         self._tangent = None
-        self._pool = None
         self.products = 0
 
     def _symbolic_move(self):
@@ -167,13 +165,10 @@ class CycleMap:
 
     def _both(self, a, b):
         """``(Phi(a), Phi(b))``; the kernel releases the interpreter lock, so with it the
-        two cycles run in two threads (on two cores when there are)."""
-        if self._kernel is None or (os.cpu_count() or 1) < 2:
+        two cycles run side by side (:func:`symmotor.util.parallel.thread_map`)."""
+        if self._kernel is None:
             return self(a), self(b)
-        if self._pool is None:
-            self._pool = concurrent.futures.ThreadPoolExecutor(2, "cyclemap")
-        fb = self._pool.submit(self, b)
-        return self(a), fb.result()
+        return tuple(thread_map(self, (a, b)))
 
     def _kernel_reach(self, y, target, Wk, hyper):
         """One reach of the slow state through the controller's in-place kernel (the

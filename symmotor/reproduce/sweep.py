@@ -697,7 +697,8 @@ class _Progress:
 def preload(client, imports=()):
     """Register on ``client`` a worker plugin that imports the sections (and ``imports``)
     when a worker starts, so a job's wall time is its own and a restarted worker is ready
-    too. ``run_sweep`` does this itself; call it first to keep worker start-up out of a
+    too, and sets ``$SYMMOTOR_THREADS`` to 1 there unless it is set (the worker
+    processes already fill the cores; :func:`symmotor.util.parallel.threads`). ``run_sweep`` does this itself; call it first to keep worker start-up out of a
     timing."""
     from distributed import WorkerPlugin
 
@@ -708,6 +709,8 @@ def preload(client, imports=()):
             self.imports = tuple(imports)
 
         def setup(self, worker):
+            # the worker processes fill the cores: no extra threads inside a job
+            os.environ.setdefault("SYMMOTOR_THREADS", "1")
             try:
                 import matplotlib
                 matplotlib.use("Agg")

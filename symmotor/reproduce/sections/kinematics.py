@@ -13,6 +13,7 @@ from symmotor.model.arm import Arm
 from symmotor.networks.kinematics import (KinematicParams, fk_errors, ik_errors, init_ik, new_fk_net,
                           new_ik_net, quick_params, rms_mm, save_models, train_both,
                           train_fk, train_ik, validation_mesh, workspace_mesh)
+from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
 from symmotor.reproduce.report import section
 
@@ -125,15 +126,26 @@ def kinematics(ctx):
     def rng(tag):
         return np.random.default_rng([kp.seed, tag])
 
-    # -- forward net, each presentation order (7.3.1) --------------------------------
+    # Independent trainings run side by side (symmotor.util.parallel.thread_map: each
+    # pass is one compiled call, so they share the cores; every number is what it is
+    # alone). First the forward net in each presentation order (7.3.1) ...
     orders = [kp.order] + [o for o in ("shuffle", "mesh_x", "mesh_y") if o != kp.order]
-    fks, fk_hist = {}, {}
-    for i, order in enumerate(orders):
+
+    def timed(key, fn):
         t0 = time.time()
-        fks[order] = new_fk_net(kp)
-        fk_hist[order] = train_fk(fks[order], kp, order=order, rng=rng(10 + i),
-                                  progress=ctx.progress)
-        timing[f"fk_{order}"] = time.time() - t0
+        res = fn()
+        timing[key] = time.time() - t0
+        return res
+
+    def forward(i_order):
+        i, order = i_order
+        net = new_fk_net(kp)
+        hist = timed(f"fk_{order}", lambda: train_fk(net, kp, order=order, rng=rng(10 + i),
+                                                     progress=ctx.progress))
+        return net, hist
+    trained = thread_map(forward, enumerate(orders))
+    fks = {o: t[0] for o, t in zip(orders, trained)}
+    fk_hist = {o: t[1] for o, t in zip(orders, trained)}
     fk = fks[kp.order]
     out["fk_rms_mm_by_order"] = {o: rms_mm(fk_errors(n, V)) for o, n in fks.items()}
     out["fk_rms_mm"] = out["fk_rms_mm_by_order"][kp.order]
@@ -142,58 +154,68 @@ def kinematics(ctx):
                                         for o, h in fk_hist.items()}
     out["fk_domain"] = fk.stats.to_dict()
 
-    # -- inverse net by the distal teacher through the trained forward net (7.3.2) ----
-    t0 = time.time()
-    ik = init_ik(new_ik_net(kp), kp)
-    out["ik_rms_mm_initial"] = rms_mm(ik_errors(ik, V))
-    ik_hist = train_ik(ik, fk, kp, rng=rng(20), progress=ctx.progress)
-    timing["ik"] = time.time() - t0
+    # ... then, side by side: the inverse net by the distal teacher through the trained
+    # forward net (7.3.2), the two other readings of it, and both nets untrained.
+    def inverse(_):
+        net = init_ik(new_ik_net(kp), kp)
+        initial = rms_mm(ik_errors(net, V))
+        hist = timed("ik", lambda: train_ik(net, fk, kp, rng=rng(20), progress=ctx.progress))
+        return net, initial, hist
+
+    def variant(name_opts):
+        name, opts = name_opts
+        kv = replace(kp, **opts)
+        net = init_ik(new_ik_net(kv), kv)
+        fk_copy = new_fk_net(kv)
+        fk_copy.W = fk.W.copy()
+        t0 = time.time()
+        try:
+            h = train_ik(net, fk_copy, kv, rng=rng(20), progress=ctx.progress)
+            res = {"ik_rms_mm": rms_mm(ik_errors(net, V)),
+                   "ik_rms_rad": _rad_rms(net, V, arm),
+                   "train_rms_mm_last_pass": h["rms_mm"][-1].tolist()
+                   if len(h["rms_mm"]) else None,
+                   "outside_fk_fraction_max": float(h["outside_fk"].max(initial=0)),
+                   "min_elbow_rad": float(np.nanmin(h["min_elbow"]))
+                   if len(h["min_elbow"]) else None}
+        except ValueError as exc:
+            res = {"error": str(exc)}
+        timing[f"ik_{name}"] = time.time() - t0
+        return res
+
+    def untrained(name_fs):
+        name, fs = name_fs
+        kv = replace(kp, joint_fk_samples=fs)
+        f2, i2 = new_fk_net(kv), init_ik(new_ik_net(kv), kv)
+        t0 = time.time()
+        try:
+            h = train_both(f2, i2, kv, rng=rng(30), progress=ctx.progress)
+            res = {"fk_rms_mm": rms_mm(fk_errors(f2, V)),
+                   "ik_rms_mm": rms_mm(ik_errors(i2, V)),
+                   "outside_fk_fraction_max": float(h["outside_fk"].max(initial=0)),
+                   "min_elbow_rad": float(np.nanmin(h["min_elbow"]))
+                   if len(h["min_elbow"]) else None}
+        except ValueError as exc:
+            res, h = {"error": str(exc)}, None
+        timing[f"both_{name}"] = time.time() - t0
+        return res, h
+
+    variant_opts = (("outcome_model", {"outcome": "model"}), ("init_zero", {"ik_init": "zero"}))
+    joint = (("mesh", "mesh"), ("actions", "actions"))
+    jobs = [(inverse, None)] + [(variant, v) for v in variant_opts] + \
+        [(untrained, j) for j in joint]
+    done = thread_map(lambda job: job[0](job[1]), jobs)
+    ik, out["ik_rms_mm_initial"], ik_hist = done[0]
     out["ik_rms_mm"] = rms_mm(ik_errors(ik, V))
     out["ik_rms_rad"] = _rad_rms(ik, V, arm)
     out["ik_outside_fk_fraction"] = float(ik_hist["outside_fk"].max(initial=0.0))
     out["ik_setup"] = {"outcome": kp.outcome, "ik_init": kp.ik_init, "order": kp.order,
                        "alpha_ik": kp.alpha_ik}
-
-    # -- readings side by side ------------------------------------------------------
-    variants = {}
-    for name, opts in (("outcome_model", {"outcome": "model"}),
-                       ("init_zero", {"ik_init": "zero"})):
-        t0 = time.time()
-        kv = replace(kp, **opts)
-        net = init_ik(new_ik_net(kv), kv)
-        fk_copy = new_fk_net(kv)
-        fk_copy.W = fk.W.copy()
-        try:
-            h = train_ik(net, fk_copy, kv, rng=rng(20), progress=ctx.progress)
-            variants[name] = {"ik_rms_mm": rms_mm(ik_errors(net, V)),
-                              "ik_rms_rad": _rad_rms(net, V, arm),
-                              "train_rms_mm_last_pass": h["rms_mm"][-1].tolist()
-                              if len(h["rms_mm"]) else None,
-                              "outside_fk_fraction_max": float(h["outside_fk"].max(initial=0)),
-                              "min_elbow_rad": float(np.nanmin(h["min_elbow"]))
-                              if len(h["min_elbow"]) else None}
-        except ValueError as exc:
-            variants[name] = {"error": str(exc)}
-        timing[f"ik_{name}"] = time.time() - t0
-
-    # -- both nets untrained, learning at the same time -------------------------------
-    both = {}
-    for name, fs in (("mesh", "mesh"), ("actions", "actions")):
-        t0 = time.time()
-        kv = replace(kp, joint_fk_samples=fs)
-        f2, i2 = new_fk_net(kv), init_ik(new_ik_net(kv), kv)
-        try:
-            h = train_both(f2, i2, kv, rng=rng(30), progress=ctx.progress)
-            both[name] = {"fk_rms_mm": rms_mm(fk_errors(f2, V)),
-                          "ik_rms_mm": rms_mm(ik_errors(i2, V)),
-                          "outside_fk_fraction_max": float(h["outside_fk"].max(initial=0)),
-                          "min_elbow_rad": float(np.nanmin(h["min_elbow"]))
-                          if len(h["min_elbow"]) else None}
-            if name == "mesh":
-                both_hist = h
-        except ValueError as exc:
-            both[name] = {"error": str(exc)}
-        timing[f"both_{name}"] = time.time() - t0
+    variants = {name: res for (name, _), res in zip(variant_opts, done[1:3])}
+    both = {name: res for (name, _), (res, _) in zip(joint, done[3:])}
+    both_hist = done[3][1]
+    timing = {k: timing[k] for k in [f"fk_{o}" for o in orders] + ["ik"]
+              + [f"ik_{n}" for n, _ in variant_opts] + [f"both_{n}" for n, _ in joint]}
     out["both_untrained"] = {**both[kp.joint_fk_samples],
                              "fk_samples": kp.joint_fk_samples}
     out["both_untrained_by_fk_samples"] = both
