@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from symmotor.networks.dynamics import ForwardDynamicsParams, ForwardDynamicsTrainer
+from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
 from symmotor.reproduce.report import section
 
@@ -161,11 +162,17 @@ def forward_dynamics(ctx):
     stride = 8 if ctx.quick else 1
     out = {"models": [], "models_curl": []}
     histories, sim_s = {}, 0.0
-    for nodes in (3, 4):
-        params = ForwardDynamicsParams(nodes=nodes, moves=moves, seed=ctx.seed)
+    # The four nets are independent: trained side by side (thread_map; each reach is one
+    # compiled kernel call), then reported in order.
+    plans = [(ForwardDynamicsParams(nodes=nodes, moves=moves, seed=ctx.seed), "", True,
+              not ctx.quick) for nodes in (3, 4)]
+    plans += [(ForwardDynamicsParams(nodes=nodes, moves=moves, seed=ctx.seed,
+                                     field={"b_c": CURL_B_C}), "_curl", False, False)
+              for nodes in (3, 4)]
+    trained = thread_map(lambda pl: _train_model(ctx, pl[0], f"fd{pl[0].n_nodes}{pl[1]}",
+                                                 stride, pl[2], pl[3]), plans)
+    for (params, *_), (tr, res, m) in zip(plans[:2], trained[:2]):
         n = params.n_nodes
-        label = f"fd{n}"
-        tr, res, m = _train_model(ctx, params, label, stride, True, not ctx.quick)
         out["models"].append(m)
         sim_s += res.sim_s
         histories[f"{n} nodes"] = (res.history, res.best_moves)
@@ -189,11 +196,7 @@ def forward_dynamics(ctx):
                         f"Fig. {fig_no}: forward estimate of the {name} component of the "
                         f"hand acceleration, {n} nodes, unperturbed context; solid actual, "
                         f"dotted estimate; RMS {r:.3g} m/s^2 (thesis {THESIS[n][name]}).")
-    for nodes in (3, 4):
-        params = ForwardDynamicsParams(nodes=nodes, moves=moves, seed=ctx.seed,
-                                       field={"b_c": CURL_B_C})
-        label = f"fd{params.n_nodes}_curl"
-        _, res, m = _train_model(ctx, params, label, stride, False)
+    for (params, *_), (_, res, m) in zip(plans[2:], trained[2:]):
         out["models_curl"].append(m)
         sim_s += res.sim_s
         histories[f"{params.n_nodes} nodes, curl"] = (res.history, res.best_moves)
