@@ -17,6 +17,7 @@ from symmotor.recipes import thesis_task
 from symmotor.reproduce.report import section
 from symmotor.reproduce.sections.tasks import (THESIS, _lambda_fig, _single, checkpoints,
                                                two_module_controller)
+from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
 
 #: |mu| up to 1 + NEUTRAL_TOL counts as neutral (finite-difference monodromy products).
@@ -176,9 +177,17 @@ def task3_stable(ctx):
     t1 = validate(_single(ctx, "task1")[0], field={"b_c": 0.0})["rms_mm"]["total"]
     t2 = validate(_single(ctx, "task2")[0], field={"b_c": 40.0})["rms_mm"]["total"]
     comparison = {}
-    for name in names:
+
+    def run(name):  # one strategy: training, evaluation, cycle proof (no figures)
         ctrl, spec, hist, wall, rows = train_task3(ctx, name, traced)
         ev = _evaluate(ctrl, (t1, t2))
+        if proof and name in (names[0], "softmax"):
+            for key, b_c in (("context1", 0.0), ("context2", 40.0)):
+                ev["stability"][key]["cycle"] = _cycle_proof(
+                    ctx, ctrl, b_c, ev["stability"][key]["lambda"])
+        return spec, hist, wall, rows, ev
+    # The strategies are independent: run side by side (thread_map), reported in order.
+    for name, (spec, hist, wall, rows, ev) in zip(names, thread_map(run, names)):
         if rows is not None:
             ev["trace"] = rows
             ctx.savefig(trace_figure(rows, (t1, t2), f"task 3, {name} gating, seed "
@@ -186,10 +195,7 @@ def task3_stable(ctx):
                         f"task3_stable_{name}_trace",
                         f"Task 3 set by set, {name} gating: responsibilities, variances, "
                         "weight changes, and each module's error alone in each context.")
-        if proof and name in (names[0], "softmax"):
-            for key, b_c in (("context1", 0.0), ("context2", 40.0)):
-                ev["stability"][key]["cycle"] = _cycle_proof(
-                    ctx, ctrl, b_c, ev["stability"][key]["lambda"])
+        if "cycle" in ev["stability"]["context1"]:
             cyc = [ev["stability"][k]["cycle"] for k in ("context1", "context2")]
             worst = max(max(c["max_abs_active"] or 0.0, c["max_abs_gating"]) for c in cyc)
             ev["cycle_verdict"] = (
