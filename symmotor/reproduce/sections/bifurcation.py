@@ -50,6 +50,7 @@ from symmotor.recipes import ALPHA, home_loop_limit, sizes
 from symmotor.reproduce.report import section
 from symmotor.reproduce.sections.gating import STRATEGIES, train_task3
 from symmotor.reproduce.sections.tasks import two_module_controller
+from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
 
 #: Largest curl gain of the maps [N s/m].
@@ -908,7 +909,8 @@ def bifurcation(ctx):
     # ---- 2. responsibility versus field ------------------------------------------------
     chosen = ctx.options.get("strategy")
     names = [chosen] if chosen else list(MAP_STRATEGIES)
-    maps = {name: _responsibility(ctx, name, bud) for name in names}
+    # independent per strategy: side by side (thread_map), in order
+    maps = dict(zip(names, thread_map(lambda name: _responsibility(ctx, name, bud), names)))
     ctx.savefig(_responsibility_figure(maps), "bifurcation_responsibility",
                 "Periodic regimes of the gating over the 8-reach cycle (weights frozen at "
                 "the trained task-3 modules) against the curl gain: lambda_1 of the task-1 "

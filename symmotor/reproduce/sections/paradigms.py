@@ -17,6 +17,7 @@ from symmotor.recipes import task_controller
 from symmotor.reproduce.report import section
 from symmotor.reproduce.sections.gating import initial_z, gating_params
 from symmotor.reproduce.sections.tasks import _single, ik_model
+from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
 
 #: Strategies in the report's order; ``fixed`` runs one module, the others two.
@@ -346,8 +347,9 @@ def paradigms(ctx):
     res, raw, fits, walls = {ph: {} for ph in pd.CRITERIA}, {}, {}, {}
     two_state, diagnostics = {}, {}
     c1 = _single(ctx, "task1")[0]
-    for name in names:
-        series, rec_d, modules, wall = _run(ctx, name, sz, c1)
+    # the strategies are independent: run side by side (thread_map), reported in order
+    runs = thread_map(lambda name: _run(ctx, name, sz, c1), names)
+    for name, (series, rec_d, modules, wall) in zip(names, runs):
         walls[name] = wall
         raw[name] = series
         for ph, ser in series.items():
