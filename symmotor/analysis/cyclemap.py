@@ -108,10 +108,13 @@ class CycleMap:
         "kernel")``, bit-identical to the interpreted step) and compile their forward
         sensitivity (cached by :func:`symmotor.util.codegen.compiled`); otherwise both
         interpreted.
+    log : callable, optional
+        ``log(message)``: called at most every 10 s during long runs of products with
+        the count so far (progress; e.g. ``Context.log``).
     """
 
     def __init__(self, ctrl: Controller, field=None, goals=None, start=None, learn=True,
-                 gate=True, jit=True):
+                 gate=True, jit=True, log=None):
         tp = TargetParams()
         self.ctrl = ctrl
         self.goals = centre_out_targets(tp) if goals is None else \
@@ -134,6 +137,7 @@ class CycleMap:
         self.move = self._functions("move") if self._kernel is None else self._kernel_reach
         self._tangent = None
         self.products = 0
+        self.log, self._logged = log, time.time()
 
     def _symbolic_move(self):
         mv = self.ctrl.move_function(jit=False)
@@ -300,7 +304,11 @@ class CycleMap:
                 return mv(v.real) + 1j * mv(v.imag)
             v0 = np.asarray(v, float).ravel()
             self.products += 1
-            return scale * (fwd(v0) - shift * v0)
+            out = scale * (fwd(v0) - shift * v0)
+            if self.log is not None and time.time() - self._logged > 10:
+                self._logged = time.time()
+                self.log(f"cycle map: {self.products} monodromy-vector products so far")
+            return out
 
         return spla.LinearOperator((self.dim, self.dim), matvec=mv, dtype=float)
 

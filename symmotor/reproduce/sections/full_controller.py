@@ -290,7 +290,8 @@ def full_controller(ctx):
                                                        "id_nodes": id_nodes}}, None, None, None
     if _finite(pair):
         cont = atrest.continuous_form(pair)
-        frozen_map = cyclemap.CycleMap(cont, field={"b_c": 0.0}, learn=False, gate=True)
+        frozen_map = cyclemap.CycleMap(cont, field={"b_c": 0.0}, learn=False, gate=True,
+                                       log=ctx.log)
         y0 = frozen_map.pack()
         try:
             pc = cyclemap.periodic_cycle(frozen_map,
@@ -301,7 +302,8 @@ def full_controller(ctx):
         except st.EquilibriumError as exc:
             gating = {"error": str(exc), "lambda": [np.nan, np.nan], "moduli": [np.nan]}
         fz = atrest.continuous_form(pair, freeze_sigma2=True)
-        fz_map = cyclemap.CycleMap(fz, field={"b_c": 0.0}, learn=False, gate=True)
+        fz_map = cyclemap.CycleMap(fz, field={"b_c": 0.0}, learn=False, gate=True,
+                                   log=ctx.log)
         try:
             pcf = cyclemap.periodic_cycle(fz_map, fz_map.with_state(y0, lam=[0.5, 0.5]),
                                           blocks=("lambda",), warm=bud["warm"],
@@ -310,7 +312,8 @@ def full_controller(ctx):
         except st.EquilibriumError as exc:
             gating_frozen = {"error": str(exc), "lambda": [np.nan, np.nan],
                              "moduli": [np.nan]}
-        cmap = cyclemap.CycleMap(cont, field={"b_c": 0.0}, learn=True, gate=True)
+        cmap = cyclemap.CycleMap(cont, field={"b_c": 0.0}, learn=True, gate=True,
+                                 log=ctx.log)
         half = cmap.with_state(y0, lam=[0.5, 0.5])
         part = cmap.with_state(y0, lam=PARTITIONED)
         sp_half = cyclemap.cycle_spectrum(cmap, half, k=bud["k"], ncv=bud["ncv"],

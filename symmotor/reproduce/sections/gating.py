@@ -79,7 +79,7 @@ def _cycle_proof(ctx, ctrl, b_c, lam):
     most (largest |mu - 1|), and the (lambda, sigma^2) block is formed column by column
     (2N monodromy-vector products, central differences)."""
     cont = atrest.continuous_form(ctrl)
-    cmap = cyclemap.CycleMap(cont, field={"b_c": b_c}, learn=True, gate=True)
+    cmap = cyclemap.CycleMap(cont, field={"b_c": b_c}, learn=True, gate=True, log=ctx.log)
     y = cmap.with_state(cmap.pack(cont), lam=lam)
     sp = cyclemap.cycle_spectrum(cmap, y, k=4 if not ctx.quick else 2, selection="LM-shifted",
                            method="fd", maxiter=60 if not ctx.quick else 10)
