@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 from symmotor.util.io import write_atomic
+from symmotor.util.parallel import thread_map
 
 __all__ = ["execute_notebooks", "print_to_stderr"]
 
@@ -57,12 +58,13 @@ def execute_notebooks(src_dir, out_dir, timeout=600, progress=print_to_stderr):
     included, as ``out_dir/notebooks/<name>.ipynb`` and (nbconvert's ``HTMLExporter``)
     ``out_dir/notebooks/<name>.html``, both atomically. A notebook that fails is recorded
     with its error and still written up to the failing cell (the error output included);
-    the others run regardless.
+    the others run regardless. Each notebook has its own kernel process, so up to
+    :func:`symmotor.util.parallel.threads` of them run side by side.
 
     Parameters
     ----------
     src_dir : str or Path
-        Folder of the ``*.py`` notebooks, e.g. ``notebooks``; run in name order.
+        Folder of the ``*.py`` notebooks, e.g. ``notebooks``; started in name order.
     out_dir : str or Path
         Output folder of the run (``symmotor reproduce --out``); the files go to its
         ``notebooks/`` subfolder, created when missing.
@@ -93,45 +95,53 @@ def execute_notebooks(src_dir, out_dir, timeout=600, progress=print_to_stderr):
     >>> res["a"]["error"] is None
     True
     """
-    import jupytext
-    import nbclient
-    import nbformat
-    from nbconvert import HTMLExporter
-
     src_dir = Path(src_dir).resolve()
     if not src_dir.is_dir():
         raise FileNotFoundError(f"no notebook folder {src_dir}")
     dest = Path(out_dir) / "notebooks"
     say = progress or (lambda message: None)
     paths = sorted(src_dir.glob("*.py"))
-    results = {}
-    for i, path in enumerate(paths, 1):
-        name = path.stem
-        say(f"[notebooks] {i}/{len(paths)} {name}: running")
-        t0 = time.perf_counter()
-        error, nb = None, None
-        try:
-            nb = jupytext.read(path)
-            client = nbclient.NotebookClient(
-                nb, timeout=timeout, kernel_name="python3",
-                resources={"metadata": {"path": str(src_dir)}})
-            client.execute()
-        except Exception as exc:  # noqa: BLE001 - recorded; the other notebooks still run
-            error = _error_text(exc)
-        if nb is None:  # not even readable: an empty notebook carrying the error
-            nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell(
-                f"`{path.name}` could not be read:\n\n```\n{error}\n```")])
-        ipynb, html = dest / f"{name}.ipynb", dest / f"{name}.html"
-        write_atomic(ipynb, nbformat.writes(nb))
-        try:
-            body, _ = HTMLExporter().from_notebook_node(nb)
-        except Exception as exc:  # noqa: BLE001 - an export failure is the notebook's error
-            error = error or f"HTML export: {_error_text(exc)}"
-            body = f"<pre>{name}: HTML export failed</pre>"
-        write_atomic(html, body)
-        wall = time.perf_counter() - t0
-        results[name] = {"ipynb": str(ipynb), "html": str(html), "wall_s": wall,
-                         "error": error}
-        status = "ok" if error is None else "FAILED: " + error.splitlines()[-1]
-        say(f"[notebooks] {i}/{len(paths)} {name}: {status} ({wall:.1f} s)")
-    return results
+    number = {path.stem: f"{i}/{len(paths)}" for i, path in enumerate(paths, 1)}
+
+    def run(path):
+        say(f"[notebooks] {number[path.stem]} {path.stem}: running")
+        res = _execute_one(path, src_dir, dest, timeout)
+        status = "ok" if res["error"] is None else "FAILED: " + res["error"].splitlines()[-1]
+        say(f"[notebooks] {number[path.stem]} {path.stem}: {status} ({res['wall_s']:.1f} s)")
+        return res
+    # each notebook runs in its own kernel process: several side by side
+    return dict(zip((p.stem for p in paths), thread_map(run, paths)))
+
+
+def _execute_one(path, src_dir, dest, timeout):
+    """Execute one notebook and write its ``.ipynb`` and ``.html`` (see
+    :func:`execute_notebooks`); returns its result entry."""
+    import jupytext
+    import nbclient
+    import nbformat
+    from nbconvert import HTMLExporter
+
+    name = path.stem
+    t0 = time.perf_counter()
+    error, nb = None, None
+    try:
+        nb = jupytext.read(path)
+        client = nbclient.NotebookClient(
+            nb, timeout=timeout, kernel_name="python3",
+            resources={"metadata": {"path": str(src_dir)}})
+        client.execute()
+    except Exception as exc:  # noqa: BLE001 - recorded; the other notebooks still run
+        error = _error_text(exc)
+    if nb is None:  # not even readable: an empty notebook carrying the error
+        nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell(
+            f"`{path.name}` could not be read:\n\n```\n{error}\n```")])
+    ipynb, html = dest / f"{name}.ipynb", dest / f"{name}.html"
+    write_atomic(ipynb, nbformat.writes(nb))
+    try:
+        body, _ = HTMLExporter().from_notebook_node(nb)
+    except Exception as exc:  # noqa: BLE001 - an export failure is the notebook's error
+        error = error or f"HTML export: {_error_text(exc)}"
+        body = f"<pre>{name}: HTML export failed</pre>"
+    write_atomic(html, body)
+    return {"ipynb": str(ipynb), "html": str(html), "wall_s": time.perf_counter() - t0,
+            "error": error}
