@@ -131,17 +131,11 @@ def kinematics(ctx):
     # alone). First the forward net in each presentation order (7.3.1) ...
     orders = [kp.order] + [o for o in ("shuffle", "mesh_x", "mesh_y") if o != kp.order]
 
-    def timed(key, fn):
-        t0 = time.time()
-        res = fn()
-        timing[key] = time.time() - t0
-        return res
-
     def forward(i_order):
         i, order = i_order
-        net = new_fk_net(kp)
-        hist = timed(f"fk_{order}", lambda: train_fk(net, kp, order=order, rng=rng(10 + i),
-                                                     progress=ctx.progress))
+        net, t0 = new_fk_net(kp), time.time()
+        hist = train_fk(net, kp, order=order, rng=rng(10 + i), progress=ctx.progress)
+        timing[f"fk_{order}"] = time.time() - t0
         return net, hist
     trained = thread_map(forward, enumerate(orders))
     fks = {o: t[0] for o, t in zip(orders, trained)}
@@ -158,8 +152,9 @@ def kinematics(ctx):
     # forward net (7.3.2), the two other readings of it, and both nets untrained.
     def inverse(_):
         net = init_ik(new_ik_net(kp), kp)
-        initial = rms_mm(ik_errors(net, V))
-        hist = timed("ik", lambda: train_ik(net, fk, kp, rng=rng(20), progress=ctx.progress))
+        initial, t0 = rms_mm(ik_errors(net, V)), time.time()
+        hist = train_ik(net, fk, kp, rng=rng(20), progress=ctx.progress)
+        timing["ik"] = time.time() - t0
         return net, initial, hist
 
     def variant(name_opts):
