@@ -257,8 +257,9 @@ def forward_dynamics(ctx):
         f"reaches only (729: {m729['lstsq']['ridge']:g}, 4096: "
         f"{m4096['lstsq']['ridge']:g}); the rotated reaches play no part in it.")
     ctx.note(
-        "Speed: one reach is one call of a compiled CasADi function that chains the 5 ms "
-        "step (arm RK4 + network update, weights a dense matrix in and out) 240 times; "
+        "Speed: one reach is one call of a compiled loop over the 240 steps of the 5 ms "
+        "step (arm RK4 + network update, the weights updated in place; an InplaceKernel "
+        "of the CasADi step); the four nets train two at a time, one per core. "
         f"4096 nodes: {1e3 * big['wall_per_sim_s']:.3g} ms of wall time per simulated "
         f"second of training (729 nodes: {1e3 * m729['wall_per_sim_s']:.3g} ms), "
         "validation excluded. Curl-field nets (b_c = 40 N s/m, counter-clockwise) were "
