@@ -49,4 +49,5 @@ def test_sigkill_during_second_section_then_rerun(tmp_path):
     assert numeric_leaves(final)  # the comparison compared something
     parts = json.loads((out / "report_parts.json").read_text())
     assert list(parts) == list(final)
-    assert (out / "report.md").read_text().count("\n## ") == 2
+    md = (out / "report.md").read_text()
+    assert md.count("\n## ") == 3 and "\n## Wall time per section" in md  # 2 sections
