@@ -112,20 +112,10 @@ def compiled(f: ca.Function, flags=("-O2",), verbose=False, tuned=True):
     if not jit_available():
         return f
     tag = (HELPERS_VERSION if tuned else "").encode()
-    key = hashlib.sha256(f.serialize().encode() + " ".join(flags).encode()
-                         + ca.__version__.encode() + tag).hexdigest()[:20]
-    so = cache_dir() / f"{f.name()}_{key}.so"
-
-    def source(tmp):
-        cname = f"{f.name()}_{key}.c"
-        cg = ca.CodeGenerator(cname, {"with_header": False})
-        cg.add(f)
-        cg.generate(tmp + os.sep)
-        path = Path(tmp) / cname
-        if tuned:
-            path.write_text(tuned_helpers(path.read_text()))
-        return path
-    _build(so, source, flags, f.name(), verbose)
+    so, _ = _generated_library(
+        f.name(), [f], f.serialize().encode() + " ".join(flags).encode()
+        + ca.__version__.encode() + tag, tuned_helpers if tuned else (lambda text: text),
+        flags, f.name(), verbose)
     return ca.external(f.name(), str(so))
 
 
@@ -264,6 +254,27 @@ def _build(so, source, flags, label, verbose):
             write_atomic(_sidecar(so), json.dumps({"size": size, "sha256": digest}) + "\n")
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _generated_library(stem, functions, key_bytes, finish, flags, label, verbose):
+    """``(so, key)``: the cached library ``cache_dir()/<stem>_<key>.so`` of CasADi's C for
+    ``functions`` (one generated file, its text passed through ``finish`` before it is
+    compiled), ``key`` the first 20 hex digits of the sha256 of ``key_bytes``; built by
+    :func:`_build` when missing or damaged."""
+    key = hashlib.sha256(key_bytes).hexdigest()[:20]
+    so = cache_dir() / f"{stem}_{key}.so"
+
+    def source(tmp):
+        cname = f"{stem}_{key}.c"
+        cg = ca.CodeGenerator(cname, {"with_header": False})
+        for f in functions:
+            cg.add(f)
+        cg.generate(tmp + os.sep)
+        path = Path(tmp) / cname
+        path.write_text(finish(path.read_text()))
+        return path
+    _build(so, source, flags, label, verbose)
+    return so, key
 
 
 # -- helpers with the same arithmetic, in registers ------------------------------------
@@ -807,25 +818,13 @@ class InplaceKernel:
         base = self.step.name()
         driver = self._driver(base)
         fast = self.mode == "fast"
-        key = hashlib.sha256(self.pre.serialize().encode() + self.post.serialize().encode()
-                             + driver.encode() + " ".join(flags).encode()
-                             + ca.__version__.encode() + HELPERS_VERSION.encode()
-                             + (b" mode=fast" if fast else b"")).hexdigest()[:20]
-        self.cache_key = key
-        tag = "_fast" if fast else ""
-        so = cache_dir() / f"{base}_kernel{tag}_{key}.so"
-
-        def source(tmp):
-            cname = f"{base}_kernel_{key}.c"
-            cg = ca.CodeGenerator(cname, {"with_header": False})
-            cg.add(self.pre)
-            cg.add(self.post)
-            cg.generate(tmp + os.sep)
-            path = Path(tmp) / cname
-            path.write_text("#include <stdlib.h>\n"
-                            + tuned_helpers(path.read_text(), fast=fast) + "\n" + driver)
-            return path
-        _build(so, source, flags, f"{base} kernel", verbose)
+        so, self.cache_key = _generated_library(
+            f"{base}_kernel{'_fast' if fast else ''}", [self.pre, self.post],
+            self.pre.serialize().encode() + self.post.serialize().encode() + driver.encode()
+            + " ".join(flags).encode() + ca.__version__.encode() + HELPERS_VERSION.encode()
+            + (b" mode=fast" if fast else b""),
+            lambda text: ("#include <stdlib.h>\n" + tuned_helpers(text, fast=fast) + "\n"
+                          + driver), flags, f"{base} kernel", verbose)
         lib = ctypes.CDLL(str(so))
         fn = getattr(lib, f"{base}_run")
         P = ctypes.POINTER(ctypes.c_double)
@@ -1025,21 +1024,12 @@ class FoldKernel:
                                  f"output {i} {step.size_out(i)}")
         self.flags = tuple(flags)
         driver = self._driver(name)
-        key = hashlib.sha256(step.serialize().encode() + driver.encode()
-                             + " ".join(self.flags).encode() + ca.__version__.encode()
-                             + HELPERS_VERSION.encode()).hexdigest()[:20]
-        so = cache_dir() / f"{name}_fold_{key}.so"
-
-        def source(tmp):
-            cname = f"{name}_fold_{key}.c"
-            cg = ca.CodeGenerator(cname, {"with_header": False})
-            cg.add(step)
-            cg.generate(tmp + os.sep)
-            path = Path(tmp) / cname
-            path.write_text("#include <stdlib.h>\n#include <math.h>\n"
-                            + tuned_helpers(path.read_text()) + "\n" + driver)
-            return path
-        _build(so, source, self.flags, f"{name} fold", verbose)
+        so, _ = _generated_library(
+            f"{name}_fold", [step], step.serialize().encode() + driver.encode()
+            + " ".join(self.flags).encode() + ca.__version__.encode()
+            + HELPERS_VERSION.encode(),
+            lambda text: ("#include <stdlib.h>\n#include <math.h>\n" + tuned_helpers(text)
+                          + "\n" + driver), self.flags, f"{name} fold", verbose)
         self._lib = ctypes.CDLL(str(so))
         fn = getattr(self._lib, f"{name}_fold")
         P = ctypes.POINTER(ctypes.c_double)
