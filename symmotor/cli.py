@@ -109,6 +109,9 @@ def _check_file(path, opt):
 
 
 def _reproduce(args):
+    from symmotor.reproduce.report import PlanError
+    if args.jobs is not None and args.jobs < 1:
+        raise PlanError(f"--jobs {args.jobs}: must be at least 1", str(args.jobs))
     _check_folder(args.out, "--out")
     import matplotlib
     matplotlib.use("Agg")
@@ -119,8 +122,10 @@ def _reproduce(args):
     for note in notes:
         print(f"symmotor: note: {note}", file=sys.stderr)
     try:
+        from symmotor.util.parallel import threads
         _, text = run_sections(names, args.out, quick=args.quick, seed=args.seed,
-                               options=options)
+                               options=options,
+                               jobs=threads() if args.jobs is None else args.jobs)
     except SectionFailed as exc:
         if args.json:
             sys.stdout.write(exc.text + "\n")
@@ -244,6 +249,9 @@ def _parser():
     rep.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="section option, e.g. strategy=bayes (repeatable; the key must "
                           "be one a selected section accepts)")
+    rep.add_argument("--jobs", type=int, default=None, metavar="N",
+                     help="sections run at once, each in its own process (default: the "
+                          "cores this process may use; 1: one after the other)")
     rep.set_defaults(func=_reproduce)
     swp = sub.add_parser("sweep", parents=[common],
                          help="run sections over seeds and a grid of options on "

@@ -163,6 +163,34 @@ def test_ctrl_c_names_the_section_and_exits_130(tmp_path):
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("to_group", [False, True])
+def test_ctrl_c_with_sections_side_by_side_names_them_and_exits_130(tmp_path, to_group):
+    """``--jobs 2``: a terminal's Ctrl-C (the whole process group) or a SIGINT to the
+    main process alone stops both running sections, and the message names them."""
+    import os
+    proc = subprocess.Popen([sys.executable, "-m", "symmotor", "reproduce", "--only",
+                             "openloop,ideal_responsibility", "--jobs", "2", "--out",
+                             str(tmp_path / "out")], stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    started = set()
+    for line in proc.stderr:
+        started |= {n for n in ("openloop", "ideal_responsibility") if f"[{n}] start" in line}
+        if len(started) == 2:
+            break
+    time.sleep(0.3)
+    if to_group:
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGINT)
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 130, err
+    assert err.strip().splitlines()[-1] == (
+        "symmotor: interrupted during section openloop, ideal_responsibility; finished "
+        "sections and checkpoints are intact")
+    assert "Traceback" not in err
+
+
 def test_sections_lists_openloop():
     proc = run_cli("sections")
     assert proc.returncode == 0

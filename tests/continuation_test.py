@@ -236,6 +236,29 @@ def test_numeric_map_finds_the_flip_of_the_logistic_map(central, h):
     assert np.allclose(branch.x[:, 0], 1 - 1 / branch.p, atol=1e-8)
 
 
+@pytest.mark.parametrize("central", [True, False])
+def test_numeric_differences_in_threads_are_the_serial_ones_bit_for_bit(central):
+    """``parallel=True`` evaluates the difference points in threads: every Jacobian entry
+    and the whole branch are the serial numbers exactly, and every call is counted."""
+    import threading
+    seen = set()
+
+    def fun(z, a):
+        seen.add(threading.current_thread().name)
+        return [a * z[0] * (1 - z[1]), z[0]]
+    serial, threaded = (numeric(fun, 2, central=central, parallel=par) for par in (False, True))
+    x, p = np.array([0.3, 0.4]), [1.7]
+    J_s, J_t = serial.jacobians(x, p), threaded.jacobians(x, p)
+    assert all(np.array_equal(a, b) for a, b in zip(J_s, J_t))
+    assert serial.evaluations == threaded.evaluations == (6 if central else 4)
+    b_s = continue_fixed_points(serial, [1 / 3, 1 / 3], 1.5, 2.5, tol=1e-9)
+    b_t = continue_fixed_points(threaded, [1 / 3, 1 / 3], 1.5, 2.5, tol=1e-9)
+    assert np.array_equal(b_s.x, b_t.x) and np.array_equal(b_s.eigenvalues, b_t.eigenvalues)
+    assert serial.evaluations == threaded.evaluations
+    from symmotor.util.parallel import threads
+    assert threads() == 1 or any(name.startswith("symmotor") for name in seen)
+
+
 def test_numeric_map_finds_the_neimark_sacker_point_and_its_angle():
     P = numeric(lambda z, a: [a * z[0] * (1 - z[1]), z[0]], 2)
     branch = continue_fixed_points(P, [1 / 3, 1 / 3], 1.5, 2.5, tol=1e-9)

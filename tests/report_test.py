@@ -55,21 +55,30 @@ def test_only_keeps_other_sections_and_report_is_merged(tmp_path):
     assert md.index("## Title a") < md.index("## Title b")
 
 
-def test_report_ends_with_the_wall_time_of_each_section(tmp_path):
+def test_report_ends_with_the_wall_and_cpu_time_of_each_section(tmp_path):
     import time
 
     def slow(ctx):
         time.sleep(0.2)
         return {}
-    reg = registry(a=_ok(1.0), b=slow)
+
+    def busy(ctx):
+        t = time.process_time()
+        while time.process_time() - t < 0.3:
+            pass
+        return {}
+    reg = registry(a=slow, b=busy)
     run_sections(["a", "b"], tmp_path, registry=reg)
     _, parts, md = load(tmp_path)
-    assert parts["b"]["wall_s"] >= 0.2 > parts["a"]["wall_s"]
+    assert parts["a"]["wall_s"] >= 0.2 > parts["a"]["cpu_s"]
+    assert parts["b"]["cpu_s"] >= 0.25  # os.times ticks are 10 ms
     table = md[md.index("## Wall time per section"):]
-    rows = [line.split("|")[1:3] for line in table.splitlines()[4:]]
-    assert [r[0].strip() for r in rows] == ["a", "b", "all of the above"]
-    walls = [float(r[1]) for r in rows]
-    assert walls[2] == pytest.approx(walls[0] + walls[1], abs=0.11) and walls[1] >= 0.2
+    rows = [line.split("|")[1:5] for line in table.splitlines() if line.startswith("| ")]
+    assert [r[0].strip() for r in rows] == ["section", "a", "b", "all of the above"]
+    walls, cpus, ratio = ([float(r[i]) for r in rows[1:]] for i in (1, 2, 3))
+    assert walls[2] == pytest.approx(walls[0] + walls[1], abs=0.11) and walls[0] >= 0.2
+    assert cpus[1] >= 0.25 > 0.2 > cpus[0] and ratio[0] < 0.5
+    assert ratio[1] == pytest.approx(parts["b"]["cpu_s"] / parts["b"]["wall_s"], abs=0.006)
 
 
 def test_failure_is_recorded_and_the_rest_still_runs(tmp_path):
@@ -194,3 +203,56 @@ def test_concurrent_runs_on_one_folder_lose_nothing(tmp_path):
     assert md.count("\n## t\n") == 2 * n
     assert sorted(p.name for p in out.iterdir()) == [".results.lock", "report.md",
                                                      "report_parts.json", "results.json"]
+
+
+# -- sections side by side (jobs > 1) ------------------------------------------------------
+def _sleep_then(value, seconds=0.6):
+    def run(ctx):
+        import time
+        time.sleep(seconds)
+        ctx.note(f"pid {os.getpid()}")
+        return {"value": value, "pid": os.getpid()}
+    return run
+
+
+def _die(ctx):
+    os.kill(os.getpid(), 9)
+
+
+def test_jobs_run_sections_side_by_side_with_the_serial_results(tmp_path):
+    import time
+    reg = registry(a=_sleep_then(1.0), b=_sleep_then(2.0), c=_sleep_then(3.0),
+                   d=_ok(4.0))
+    t0 = time.time()
+    serial, _ = run_sections(list(reg), tmp_path / "serial", registry=reg)
+    t_serial = time.time() - t0
+    t0 = time.time()
+    both, text = run_sections(list(reg), tmp_path / "par", registry=reg, jobs=3)
+    t_par = time.time() - t0
+    assert t_par < t_serial - 0.9  # a, b, c overlap
+    assert list(both) == ["a", "b", "c", "d"] and json.loads(text) == both
+    assert [both[n]["value"] for n in reg] == [serial[n]["value"] for n in reg]
+    assert len({both[n]["pid"] for n in "abc"}) == 3 and os.getpid() not in \
+        {both[n]["pid"] for n in "abc"}
+    _, parts, md = load(tmp_path / "par")
+    assert [parts[n]["jobs"] for n in reg] == [3] * 4
+    assert "Sections ran up to 3 at a time" in md
+    assert "Sections ran up to" not in load(tmp_path / "serial")[2]
+
+
+def test_jobs_record_failures_and_dead_workers_and_run_the_rest(tmp_path):
+    reg = registry(a=_ok(1.0), boom=_raise(RuntimeError("kaput")), dead=_die, c=_ok(3.0))
+    with pytest.raises(SectionFailed) as info:
+        run_sections(list(reg), tmp_path, registry=reg, jobs=2)
+    results, parts, md = load(tmp_path)
+    assert results["a"]["value"] == 1.0 and results["c"]["value"] == 3.0
+    assert results["boom"] == {"error": "kaput", "type": "RuntimeError"}
+    assert results["dead"]["type"] == "WorkerDied" and "signal 9" in results["dead"]["error"]
+    assert sorted(info.value.failures) == ["boom", "dead"]
+    assert "**This section failed**" in md
+
+
+def test_jobs_must_be_a_positive_integer(tmp_path):
+    for bad in (0, -1, 1.5):
+        with pytest.raises(ValueError, match=f"jobs must be an integer >= 1, got {bad!r}"):
+            run_sections(["a"], tmp_path, registry=registry(a=_ok(1.0)), jobs=bad)

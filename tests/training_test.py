@@ -138,3 +138,31 @@ def test_checkpoint_from_other_settings_is_not_resumed(tmp_path):
 def test_checkpoint_must_be_a_folder(tmp_path):
     with pytest.raises(ValueError, match="folder"):
         train(make(), Block("t", reaches=8), checkpoint=tmp_path / "t.npz")
+
+
+def test_one_block_needed_at_once_is_trained_once(tmp_path):
+    """Two trainings of the same block into one checkpoint folder at once (as two
+    sections side by side, or two sweep jobs): one trains, the other waits for the lock
+    and loads, and both end in the same state as a training alone."""
+    import threading
+    block = Block("t", reaches=16, field={"b_c": 40.0}, seed=3, record_every=2)
+    alone = make()
+    train(alone, block)
+    sets = []
+    ctrls = [make(), make()]
+
+    def run(c):
+        train(c, block, checkpoint=tmp_path, on_set=lambda *a: sets.append(a[2]))
+    threads = [threading.Thread(target=run, args=(c,)) for c in ctrls]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert sorted(sets) == list(range(block.n_sets))  # every set ran once, not twice
+    for c in ctrls:
+        for a, b in zip(alone.modules, c.modules):
+            np.testing.assert_array_equal(a.fd.W, b.fd.W)
+            np.testing.assert_array_equal(a.id.W, b.id.W)
+        np.testing.assert_array_equal(alone.lam, c.lam)
+    assert [p.name for p in tmp_path.iterdir() if p.suffix == ".npz"] == [
+        next(tmp_path.glob("t-*.npz")).name]

@@ -31,12 +31,15 @@ from __future__ import annotations
 
 import math
 import textwrap
+import threading
 from dataclasses import dataclass
 from typing import Callable, Iterator
 
 import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
+
+from symmotor.util.parallel import thread_map
 
 __all__ = ["Branch", "SpecialPoint", "Curve", "continue_equilibria", "continue_fixed_points",
            "continue_special_point", "numeric_function", "NumericFunction"]
@@ -276,11 +279,12 @@ class NumericFunction(ca.Callback):
     """A numeric ``fun(x, *p)`` as a :class:`casadi.Function` with a Jacobian
     (see :func:`numeric_function`); ``evaluations`` counts the calls of ``fun``."""
 
-    def __init__(self, name, fun, n, n_params, jacobian, h, central):
+    def __init__(self, name, fun, n, n_params, jacobian, h, central, parallel=False):
         ca.Callback.__init__(self)
         self._f, self._n, self._np, self._jacobian, self._h = fun, n, n_params, jacobian, h
-        self._central = central
+        self._central, self._parallel = central, parallel
         self._keep = []  # the Jacobian callbacks handed to CasADi must stay alive
+        self._count = threading.Lock()
         self.evaluations = 0
         self.construct(name, {})
 
@@ -302,7 +306,8 @@ class NumericFunction(ca.Callback):
 
     def value(self, x, params):
         """``fun(x, *params)`` as a float n-vector (NaN where ``fun`` overflowed)."""
-        self.evaluations += 1
+        with self._count:
+            self.evaluations += 1
         try:
             out = np.asarray(self._f(np.array(x, dtype=float), *params), dtype=float).ravel()
         except (FloatingPointError, ArithmeticError):
@@ -325,17 +330,20 @@ class NumericFunction(ca.Callback):
         x = y[:self._n]
         if not self._central and nominal is None:
             nominal = self.value(x, params)
-        cols = []
+        points = []
         for k in range(len(y)):
             h = self._h * max(1.0, abs(y[k]))
-            up, down = y.copy(), y.copy()
-            up[k] += h
-            down[k] -= h
-            f_up = self.value(up[:self._n], up[self._n:])
-            if self._central:
-                cols.append((f_up - self.value(down[:self._n], down[self._n:])) / (2 * h))
-            else:
-                cols.append((f_up - nominal) / h)
+            for sign in ((1, -1) if self._central else (1,)):
+                shifted = y.copy()
+                shifted[k] += sign * h
+                points.append((shifted, h))
+        values = (thread_map if self._parallel else _serial_map)(
+            lambda point: self.value(point[0][:self._n], point[0][self._n:]), points)
+        if self._central:
+            cols = [(values[2 * k] - values[2 * k + 1]) / (2 * points[2 * k][1])
+                    for k in range(len(y))]
+        else:
+            cols = [(values[k] - nominal) / points[k][1] for k in range(len(y))]
         J = np.column_stack(cols)
         return [J[:, :self._n]] + [J[:, self._n + j:self._n + j + 1] for j in range(self._np)]
 
@@ -389,7 +397,7 @@ class _NumericJacobian(ca.Callback):
 
 
 def numeric_function(fun, n, n_params=1, *, jacobian=None, h=1e-6, central=True,
-                     name="numeric"):
+                     parallel=False, name="numeric"):
     """Wrap a numeric ``fun(x, *p)`` (e.g. a map computed by simulation) as a
     :class:`casadi.Function` that the continuation routines accept.
 
@@ -420,6 +428,11 @@ def numeric_function(fun, n, n_params=1, *, jacobian=None, h=1e-6, central=True,
         differences, ``h`` times the second for forward ones: take ~1e-8 then).
     central : bool, default True
         Central (True) or forward differences.
+    parallel : bool, default False
+        Evaluate the difference points side by side in threads
+        (:func:`symmotor.util.parallel.thread_map`; the same numbers). Only for a ``fun``
+        that may be called from several threads at once and spends its time in code that
+        releases the interpreter lock (e.g. compiled reaches called through ``ctypes``).
     name : str
         Name of the Function.
 
@@ -446,7 +459,11 @@ def numeric_function(fun, n, n_params=1, *, jacobian=None, h=1e-6, central=True,
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"h must be finite and > 0, got {h!r}")
     return NumericFunction(name, fun, int(n), int(n_params), jacobian, float(h),
-                           bool(central))
+                           bool(central), bool(parallel))
+
+
+def _serial_map(fn, items):
+    return [fn(x) for x in items]
 
 
 def _norm(v: np.ndarray) -> float:

@@ -16,6 +16,9 @@ file, a finished block is loaded instead of retrained, an interrupted one resume
 its last set with the same result, and a damaged file is reported by path, set aside
 (``.bad``) and retrained. A checkpoint holds the state, the history and the modules' domain
 statistics, with a checksum (:meth:`~symmotor.control.state.ControllerState.save`).
+Processes that need the same block at once (sections run side by side, a sweep's jobs
+sharing a folder) train it once: a lock file ``.<block>-<fingerprint>.lock`` beside it
+makes the others wait and then load it.
 
 Domain statistics: :func:`train` counts the modules' network inputs outside their domains
 (each net's :class:`~symmotor.networks.rbf.DomainStats`) over the learning reaches of this
@@ -53,6 +56,7 @@ from symmotor.control.state import ControllerState
 from symmotor.model.params import TargetParams
 from symmotor.model.simulate import rms_error
 from symmotor.networks.rbf import DomainStats
+from symmotor.util.io import file_lock
 
 __all__ = ["train", "validate", "fingerprint", "perpendicular_error"]
 
@@ -126,6 +130,14 @@ def _resume(ctrl, path, fp, progress):
     for k, net in nets.items():
         net.stats = stats[k]
     return hist
+
+
+def _block_lock(path):
+    """The lock of one block's checkpoint (``.<name>.lock`` beside it): a process that
+    needs a block another process is training waits for it and then loads it."""
+    if path is None:
+        return contextlib.nullcontext()
+    return file_lock(path.with_name(f".{path.stem}.lock"))
 
 
 def _train_block(ctrl, block, path, fp, progress, budget, on_set=None):
@@ -221,7 +233,8 @@ def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after
         if budget is not None and budget <= 0:
             hist = _resume(ctrl, path, fp, progress) or _empty_history()
         else:
-            hist, ran = _train_block(ctrl, block, path, fp, progress, budget, on_set)
+            with _block_lock(path):
+                hist, ran = _train_block(ctrl, block, path, fp, progress, budget, on_set)
             budget = None if budget is None else budget - ran
         out.append(hist)
         if not hist["complete"]:

@@ -61,6 +61,7 @@ from symmotor.model import arm as arm_mod
 from symmotor.model.arm import Arm
 from symmotor.model.params import ArmParams, check_finite, check_positive
 from symmotor.networks.rbf import CompiledPass, Grid, RBFNet
+from symmotor.util.io import file_lock
 
 __all__ = ["KinematicParams", "quick_params", "fk_grid", "ik_grid", "new_fk_net",
            "new_ik_net", "workspace_mesh", "validation_mesh", "presentation_order",
@@ -844,6 +845,12 @@ def load_or_train(out_dir, kp: KinematicParams | None = None, arm_params=None,
     kp = kp or KinematicParams()
     if quick:
         kp = quick_params(kp)
+    # processes that need the nets at once train them once: the others wait, then load
+    with file_lock(Path(out_dir) / ".kinematics.lock"):
+        return _load_or_train(out_dir, kp, arm_params, progress)
+
+
+def _load_or_train(out_dir, kp, arm_params, progress):
     found, damaged = _load_checked(out_dir, kp, arm_params)
     if found is not None:
         return found

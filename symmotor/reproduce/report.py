@@ -18,12 +18,22 @@ results, runs sharing a folder do not lose each other's sections, and an interru
 failing run keeps what finished. A section that raises is recorded as ``{"error": message,
 "type": exception class}``; the remaining sections still run and :func:`run_sections`
 raises :class:`SectionFailed` at the end.
+
+``jobs=N`` runs up to N sections at once, each in its own forked process (the sections
+share nothing in memory, only files): a section that needs another's product (the
+controller's kinematic nets, a task's checkpoint) trains it under a file lock or waits
+for the process that holds the lock and then loads it, so every section computes exactly
+what it computes alone. A worker dies with its parent (Linux), so a killed run leaves no
+section running behind it.
 """
 from __future__ import annotations
 
 import contextlib
 import json
 import math
+import multiprocessing
+import multiprocessing.connection
+import os
 import signal
 import sys
 import threading
@@ -250,6 +260,7 @@ class Context:
     figures: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     current: str = ""
+    jobs: int = 1
 
     def log(self, *msg):
         """Progress and logs go to stderr, never stdout."""
@@ -334,9 +345,9 @@ def render_report(parts, registry=None):
     ----------
     parts : dict
         Section name -> report part (``OUT/report_parts.json``: ``title``, ``quick``,
-        ``seed``, ``options``, ``rows``, ``notes``, ``figures``, ``wall_s`` (the
-        section's wall time, tabled at the end), and ``traceback`` for a failed
-        section).
+        ``seed``, ``options``, ``rows``, ``notes``, ``figures``, ``wall_s`` and
+        ``cpu_s`` (the section's wall and CPU time, tabled at the end), ``jobs`` (the
+        sections run at once), and ``traceback`` for a failed section).
     registry : dict, optional
         Section name -> :class:`Section`, for the order (default :data:`SECTIONS`).
     """
@@ -366,12 +377,23 @@ def render_report(parts, registry=None):
                       "report_parts.json).\n"]
         lines += [text + "\n" for text in part["notes"]]
         lines += [f"![{cap or path}]({path})\n\n{cap}\n" for path, cap in part["figures"]]
-    walls = [(n, parts[n]["wall_s"]) for n in order if "wall_s" in parts[n]]
+    walls = [(n, parts[n]["wall_s"], parts[n].get("cpu_s", math.nan)) for n in order
+             if "wall_s" in parts[n]]
     if walls:
-        lines += ["", "## Wall time per section", "", "| section | wall time [s] |",
-                  "|---|---|"]
-        lines += [f"| {n} | {w:.1f} |" for n, w in walls]
-        lines += [f"| all of the above | {sum(w for _, w in walls):.1f} |"]
+        lines += ["", "## Wall time per section", "",
+                  "CPU time counts every thread of the run and the processes it waited "
+                  "for (notebook kernels); CPU / wall is the number of cores kept busy.",
+                  "", "| section | wall time [s] | CPU time [s] | CPU / wall |",
+                  "|---|---|---|---|"]
+        rows = walls + [("all of the above", sum(w for _, w, _ in walls),
+                         sum(c for _, _, c in walls))]
+        lines += [f"| {n} | {w:.1f} | {c:.1f} | {c / w if w > 0 else math.nan:.2f} |"
+                  for n, w, c in rows]
+        jobs = max(parts[n].get("jobs", 1) for n in order)
+        if jobs > 1:
+            lines += ["", f"Sections ran up to {jobs} at a time (each in its own "
+                      "process), so their wall times overlap: the sum is more than the "
+                      "run's elapsed time."]
     return "\n".join(lines) + "\n"
 
 
@@ -408,7 +430,7 @@ def _merge(out, name, result, part, registry):
     return results, text
 
 
-def run_sections(names, out, quick=False, seed=0, options=None, registry=None):
+def run_sections(names, out, quick=False, seed=0, options=None, registry=None, jobs=1):
     """Run the named sections in registry order, merging each into ``out`` as it finishes.
 
     Parameters
@@ -425,6 +447,9 @@ def run_sections(names, out, quick=False, seed=0, options=None, registry=None):
         Section options (``--set KEY=VALUE``), e.g. ``{"strategy": "bayes"}``.
     registry : dict, optional
         Section name -> :class:`Section` (default :data:`SECTIONS`).
+    jobs : int, default 1
+        Sections run at once, each in its own process (module docstring); they start in
+        registry order as slots free up.
 
     Returns
     -------
@@ -445,26 +470,128 @@ def run_sections(names, out, quick=False, seed=0, options=None, registry=None):
     registry = SECTIONS if registry is None else registry
     options = dict(options or {})
     order = check_plan(names, options, registry)
+    if int(jobs) != jobs or jobs < 1:
+        raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise PlanError(f"output folder {str(out)!r} is an existing file", str(out))
     out.mkdir(parents=True, exist_ok=True)
-    ctx = Context(out=out, quick=quick, seed=seed, options=options)
+    ctx = Context(out=out, quick=quick, seed=seed, options=options, jobs=int(jobs))
     results, text, failures = {}, "{}", {}
-    with _sigint_seen() as interrupted:
-        for name in order:
-            results, text = _run_one(ctx, registry[name], options, registry, interrupted,
-                                     failures)
+    if jobs > 1 and len(order) > 1:
+        failures = _run_parallel(ctx, order, options, registry, int(jobs))
+        with file_lock(out / ".results.lock"):
+            results = _load(out / "results.json")
+        text = json.dumps(results, indent=2, default=json_default)
+    else:
+        with _sigint_seen() as interrupted:
+            for name in order:
+                results, text = _run_one(ctx, registry[name], options, registry,
+                                         interrupted, failures)
     if failures:
         raise SectionFailed(results, text, failures)
     return results, text
+
+
+def _die_with_parent():
+    """Ask Linux to SIGKILL this process when its parent dies (no-op elsewhere)."""
+    with contextlib.suppress(OSError, AttributeError, TypeError):
+        import ctypes
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def _worker(ctx, sec, options, registry, conn, parent):
+    """One section in a forked process; sends ``(status, failure)`` back on ``conn``."""
+    _die_with_parent()
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+    failures = {}
+    try:
+        with _sigint_seen() as interrupted:
+            _run_one(ctx, sec, options, registry, interrupted, failures)
+        conn.send(("done", failures.get(sec.name)))
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # one report, however many Ctrl-Cs
+        conn.send(("interrupted", None))
+    finally:
+        conn.close()
+
+
+def _run_parallel(ctx, order, options, registry, jobs):
+    """Run ``order`` in up to ``jobs`` forked worker processes (see :func:`run_sections`);
+    returns the failures."""
+    mp = multiprocessing.get_context("fork")
+    pending, running, failures = list(order), {}, {}
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                name = pending.pop(0)
+                recv, send = mp.Pipe(duplex=False)
+                proc = mp.Process(target=_worker, name=f"symmotor-{name}", daemon=False,
+                                  args=(ctx, registry[name], options, registry, send,
+                                        os.getpid()))
+                proc.start()
+                send.close()
+                running[name] = (proc, recv)
+            ready = multiprocessing.connection.wait(
+                [proc.sentinel for proc, _ in running.values()])
+            for name, (proc, recv) in list(running.items()):
+                if proc.sentinel not in ready:
+                    continue
+                proc.join()
+                try:
+                    message = recv.recv() if recv.poll() else None
+                except EOFError:  # died without a word
+                    message = None
+                recv.close()
+                del running[name]
+                if message is None:
+                    _record_death(ctx, registry[name], proc.exitcode, failures, registry)
+                elif message[0] == "interrupted":
+                    raise KeyboardInterrupt
+                elif message[1] is not None:
+                    failures[name] = message[1]
+    except KeyboardInterrupt:
+        # A terminal's Ctrl-C reaches the workers too; a signal to this process alone is
+        # passed on to those still running after a moment.
+        for proc, _ in running.values():
+            proc.join(2.0)
+            if proc.exitcode is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(proc.pid, signal.SIGINT)
+        for proc, _ in running.values():
+            proc.join(60.0)
+            if proc.exitcode is None:
+                proc.kill()
+                proc.join()
+        raise SectionInterrupted(", ".join(running) or "?") from None
+    return failures
+
+
+def _record_death(ctx, sec, exitcode, failures, registry):
+    """Record a section whose worker process died without reporting (killed, crashed)."""
+    how = f"signal {-exitcode}" if exitcode is not None and exitcode < 0 else \
+        f"exit code {exitcode}"
+    res = {"error": f"the worker process running the section died ({how})",
+           "type": "WorkerDied"}
+    failures[sec.name] = (res, f"WorkerDied: {res['error']}")
+    ctx.current = sec.name
+    ctx.log(res["error"])
+    part = ctx._part(sec.name, sec.title, {}, failures[sec.name][1])
+    _merge(ctx.out, sec.name, res, part, registry)
+
+
+def _cpu_time():
+    """CPU seconds of this process (all threads) and of the children it has waited for."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def _run_one(ctx, sec, options, registry, interrupted, failures):
     """Run section ``sec`` and merge its result (or error record) into ``ctx.out``."""
     name = sec.name
     own = {k: v for k, v in options.items() if any(_matches(p, k) for p in sec.options)}
-    ctx.current, t0, tb = name, time.time(), None
+    ctx.current, t0, c0, tb = name, time.time(), _cpu_time(), None
     ctx.log("start")
     try:
         res = sec.func(ctx)
@@ -485,5 +612,6 @@ def _run_one(ctx, sec, options, registry, interrupted, failures):
                 f"{_one_line(exc)}")
     ctx.results[name] = res
     part = ctx._part(name, sec.title, own, tb)
-    part["wall_s"] = time.time() - t0
+    part["wall_s"], part["cpu_s"] = time.time() - t0, _cpu_time() - c0
+    part["jobs"] = ctx.jobs
     return _merge(ctx.out, name, res, part, registry)

@@ -30,6 +30,7 @@ The modules come from the task sections' checkpoints (trained or loaded by their
 """
 from __future__ import annotations
 
+import threading
 import time
 
 import casadi as ca
@@ -353,6 +354,7 @@ class GatingCycle:
         self.active_z = _z_feeds_back(ctrl.strategy, ctrl.n, ctrl.move.dt)
         self.n = 2 * ctrl.n - 1 + (self.z0.size if self.active_z else 0)
         self.cycles = 0
+        self._count = threading.Lock()
 
     def pack(self, lam, sig2, z=None):
         """``y`` of a gating state."""
@@ -373,8 +375,10 @@ class GatingCycle:
         return w / w.sum(), np.exp(y[N - 1:2 * N - 1]), z
 
     def cycle(self, lam, sig2, z, b_c):
-        """One cycle of the 8 reaches from ``(lam, sig2, z)`` in the field ``b_c``."""
-        self.cycles += 1
+        """One cycle of the 8 reaches from ``(lam, sig2, z)`` in the field ``b_c`` (safe to
+        call from several threads at once)."""
+        with self._count:
+            self.cycles += 1
         n = self.ctrl.n
         hy = self.ctrl.hyper({"b_c": float(b_c)}, learn=False, gate=True, cue=self.cue)
         lam, sig2, z = (np.asarray(v, float) for v in (lam, sig2, z))
@@ -393,8 +397,9 @@ class GatingCycle:
     def function(self):
         """The map as a :class:`casadi.Function` ``(y, p) -> y'`` with forward-difference
         Jacobians (:func:`~symmotor.analysis.continuation.numeric_function`; n + 1 cycles
-        per Jacobian, relative error ~1e-7)."""
-        return numeric_function(self, self.n, 1, h=1e-7, central=False, name="gating_cycle")
+        per Jacobian, side by side in threads, relative error ~1e-7)."""
+        return numeric_function(self, self.n, 1, h=1e-7, central=False, parallel=True,
+                                name="gating_cycle")
 
     def settle(self, y, b_c, cycles):
         """``y`` after ``cycles`` iterations of the map at ``b_c``."""
@@ -452,34 +457,12 @@ def _responsibility(ctx, name, bud):
             "max_points": bud["gate_points"], "tol": 1e-7, "max_newton": 10,
             "locate_tol": 1e-3,  # in arclength: a fold's b_c is quadratic in it
             "imag_tol": 1e-3}    # a pair split off a real pair at a fold is not oscillatory
-    # Candidate regimes: each module made responsible at each end of the range, settled
-    # by iterating the map; a branch is traced from every candidate whose regime (field
-    # value, responsible module) no branch found so far contains.
-    eps = 0.02
-    branches, errors, tried = [], [], set()
-    for b in (0.0, B_MAX):
-        for first in (True, False):
-            lam0 = [1 - eps, eps] if first else [eps, 1 - eps]
-            y = gc.settle(gc.pack(lam0, ctrl.sig2, ctrl.z), b, bud["warm"])
-            module = int(np.argmax(gc.unpack(y)[0])) + 1
-            if (b, module) in tried or any(
-                    module in regimes for regimes in _stable_points(branches, [b], ctrl.n)):
-                continue
-            tried.add((b, module))
-            ctx.log(f"[{name}] gating fixed points from b_c = {b:g} (module {module} "
-                    f"responsible), {gc.cycles} cycles so far")
-            y0, residual = _fixed_point(P, y, b / B_UNIT, bud["newton"])
-            if y0 is None:
-                errors.append(f"from b_c = {b:g}, module {module}: no fixed point found "
-                              f"(residual {residual:.3g} after {bud['newton']} damped "
-                              "Newton steps)")
-                continue
-            try:
-                br = continue_fixed_points(P, y0, b / B_UNIT, (B_MAX - b) / B_UNIT, **opts)
-            except ValueError as exc:
-                errors.append(f"from b_c = {b:g}, module {module}: {exc}")
-                continue
-            branches.append(br)
+    values = np.asarray(bud["ramp_values"], float)
+    ramp_b = np.r_[values, values[-2::-1]]
+    # The slow ramp (direct simulation) is independent of the continuation: side by side.
+    (branches, errors), ramp_lam = thread_map(lambda run: run(), (
+        lambda: _trace_branches(ctx, name, gc, P, bud, opts),
+        lambda: _ramp(ctrl, ramp_b, bud["ramp_cycles"])))
     grid = np.linspace(0.0, B_MAX, bud["grid"])
     regimes = responsibility_regimes(branches, grid, ctrl.n)
     stable_modules, up, down = regimes["stable"], regimes["up"], regimes["down"]
@@ -489,11 +472,8 @@ def _responsibility(ctx, name, bud):
     others = [{"kind": sp.kind, "b_c": float(B_UNIT * sp.p), **sp.data}
               for br in branches for sp in br.special if sp.kind != "fold"
               and not (sp.kind == "neimark_sacker" and abs(sp.data["theta"]) < THETA_MIN)]
-    values = np.asarray(bud["ramp_values"], float)
-    ramp_b = np.r_[values, values[-2::-1]]
     ctx.log(f"[{name}] {len(branches)} branch(es), folds at b_c = {folds}; slow ramp "
-            f"({len(ramp_b)} field values x {bud['ramp_cycles']} cycles)")
-    ramp_lam = _ramp(ctrl, ramp_b, bud["ramp_cycles"])
+            f"({len(ramp_b)} field values x {bud['ramp_cycles']} cycles) done")
     ramp_mod = [int(np.argmax(v)) + 1 for v in ramp_lam]
     n_up = len(values)
     sim_up, sim_down = ramp_mod[:n_up], ramp_mod[n_up - 1:][::-1]
@@ -530,6 +510,41 @@ def _responsibility(ctx, name, bud):
         "cycles_run": gc.cycles, "map_evaluations": P.evaluations,
         "wall_s": time.time() - t0}
     return res, branches, (ramp_b, ramp_lam)
+
+
+def _trace_branches(ctx, name, gc, P, bud, opts):
+    """Branches of fixed points of the gating cycle map ``P`` over ``0 <= b_c <= B_MAX``.
+
+    Candidate regimes: each module made responsible at each end of the range, settled by
+    iterating the map; a branch is traced from every candidate whose regime (field value,
+    responsible module) no branch found so far contains. Returns ``(branches, errors)``."""
+    ctrl = gc.ctrl
+    eps = 0.02
+    branches, errors, tried = [], [], set()
+    for b in (0.0, B_MAX):
+        for first in (True, False):
+            lam0 = [1 - eps, eps] if first else [eps, 1 - eps]
+            y = gc.settle(gc.pack(lam0, ctrl.sig2, ctrl.z), b, bud["warm"])
+            module = int(np.argmax(gc.unpack(y)[0])) + 1
+            if (b, module) in tried or any(
+                    module in regimes for regimes in _stable_points(branches, [b], ctrl.n)):
+                continue
+            tried.add((b, module))
+            ctx.log(f"[{name}] gating fixed points from b_c = {b:g} (module {module} "
+                    f"responsible), {gc.cycles} cycles so far")
+            y0, residual = _fixed_point(P, y, b / B_UNIT, bud["newton"])
+            if y0 is None:
+                errors.append(f"from b_c = {b:g}, module {module}: no fixed point found "
+                              f"(residual {residual:.3g} after {bud['newton']} damped "
+                              "Newton steps)")
+                continue
+            try:
+                br = continue_fixed_points(P, y0, b / B_UNIT, (B_MAX - b) / B_UNIT, **opts)
+            except ValueError as exc:
+                errors.append(f"from b_c = {b:g}, module {module}: {exc}")
+                continue
+            branches.append(br)
+    return branches, errors
 
 
 def _regime_point(branches, b, module, n_modules):
