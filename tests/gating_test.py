@@ -75,3 +75,43 @@ def test_thesis_softmax_fails_the_same_toy():
     from symmotor.control.toy import two_context_toy
     r = two_context_toy("softmax", train_s=60.0, eval_s=10.0, dt=0.02)
     assert r["lambda_A"][0] < 0.9 or r["module1_drift"] > 0.1
+
+
+def _gains(strategy, lam, z, sq_err, sig2=(1.0, 1.0)):
+    """(inverse-model gain, forward-model gain, variance rate) at numbers."""
+    syms = [ca.SX.sym(k, 2) for k in "lzqs"]
+    gain = strategy.learning_gain(syms[0], syms[1], syms[2], syms[3])
+    fd = strategy.fd_learning_gain(*syms[:2], syms[2], syms[3], gain)
+    var = strategy.variance_rate(syms[0], syms[3], syms[2], syms[1])
+    f = ca.Function("g", syms, [gain, fd, var])
+    return [np.asarray(o).ravel() for o in f(lam, z, sq_err, sig2)]
+
+
+def test_novelty_lets_a_new_module_learn_what_no_other_module_explains():
+    """Module 1 trained (z = 500), module 2 new (z = 0), module 1 responsible."""
+    nov, cons = gating.get("novelty"), gating.get("consolidating")
+    lam, z = [0.99, 0.01], [500.0, 0.0]
+    # a new context: neither module explains the sample (both errors large)
+    g, fd, var = _gains(nov, lam, z, [20.0, 30.0])
+    g_c, fd_c, var_c = _gains(cons, lam, z, [20.0, 30.0])
+    np.testing.assert_array_equal(g, g_c)            # inverse models: the consolidating gate
+    assert fd[1] > 0.99 and fd_c[1] < 1e-5          # the new module's forward model learns
+    assert fd[0] == pytest.approx(g_c[0] + (1 - g_c[0]) / 6, rel=1e-6)  # z/usage_scale = 5
+    assert var[1] == pytest.approx(var_c[1] / 0.01, rel=1e-3)  # its variance as if responsible
+    # the known context: module 1 explains the sample, so module 2 learns nothing more
+    g, fd, var = _gains(nov, lam, z, [1e-6, 30.0])
+    g_c, fd_c, var_c = _gains(cons, lam, z, [1e-6, 30.0])
+    assert fd[1] == pytest.approx(fd_c[1], abs=2e-6) and var[1] == pytest.approx(
+        var_c[1], rel=1e-3, abs=1e-7)
+    assert g_c[0] <= fd[0] <= g_c[0] + (1 - g_c[0]) / 6 + 1e-12  # module 1: its own data
+
+
+def test_forward_gain_is_the_learning_gain_itself_unless_a_strategy_says_otherwise():
+    """The default hook returns the very expression, so the step's graph (and every
+    checkpoint fingerprint) is unchanged for the strategies that do not override it."""
+    syms = [ca.SX.sym(k, 2) for k in "lzqs"]
+    for name in sorted(gating.STRATEGIES):
+        s = gating.get(name)
+        gain = s.learning_gain(*syms)
+        same = s.fd_learning_gain(*syms, gain) is gain
+        assert same == (name != "novelty"), name

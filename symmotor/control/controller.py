@@ -347,6 +347,7 @@ class Controller:
         sq_err = ca.vertcat(*[ca.sumsqr(xdd - e) for e in est])
         dlam, dsig2, dz = self.strategy.rates(lam, sig2, sq_err, z, h["cue"])
         gain = self.strategy.learning_gain(lam, z, sq_err, sig2)
+        gain_fd = self.strategy.fd_learning_gain(lam, z, sq_err, sig2, gain)
         fd_error = self.strategy.fd_error or cp.fd_error
         pos_err = ca.norm_2(xd - x)
         if cp.id_rule == "feedback":
@@ -363,8 +364,9 @@ class Controller:
             r_id = step_size(pos_err, h["alpha_id"], h["tol_id"] / li, h["ramp_id"])
             dW.append((gain[i] * r_id / dt * u_err, g_id[i]))
             e = xdd - (blended if fd_error == "blended" else est[i])
-            r_fd = step_size(ca.norm_2(e), h["alpha_fd"], h["tol_fd"] / li, h["ramp_fd"])
-            dV.append((gain[i] * r_fd / dt * e, g_fd[i]))
+            lf = li if gain_fd is gain else ca.fmax(gain_fd[i], 1e-12)
+            r_fd = step_size(ca.norm_2(e), h["alpha_fd"], h["tol_fd"] / lf, h["ramp_fd"])
+            dV.append((gain_fd[i] * r_fd / dt * e, g_fd[i]))
         diag = ca.vertcat(x, xd, xdd, blended, u, xdot)
         return dW, dV, h["gate_on"] * dlam, dsig2, h["gate_on"] * dz, ca.vertcat(diag, sq_err)
 

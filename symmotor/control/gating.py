@@ -38,8 +38,8 @@ import numpy as np
 from symmotor.model.params import check_positive
 
 __all__ = ["GatingParams", "Strategy", "Softmax", "Fixed", "Bayes", "Consolidating", "Cued",
-           "Robust", "Calibrated", "STRATEGIES", "register", "get", "soft_max", "neg_log_likelihood",
-           "competence", "competent_use"]
+           "Robust", "Calibrated", "Novelty", "STRATEGIES", "register", "get", "soft_max",
+           "neg_log_likelihood", "competence", "competent_use"]
 
 STRATEGIES: dict = {}
 
@@ -175,7 +175,9 @@ class Strategy:
         must stay on the simplex for any error; its first-order expansion in ``dt`` must
         be :meth:`rates`, which the continuous coupled system uses);
     ``learning_gain(lam, z, sq_err, sig2)``
-        the per-module factor gating learning (default ``lam``, (5.10), (8.4)).
+        the per-module factor gating learning (default ``lam``, (5.10), (8.4));
+    ``fd_learning_gain(lam, z, sq_err, sig2, gain)``
+        the factor of the forward models alone (default ``gain``, the one above).
 
     A subclass with constants of its own stores them as attributes in ``__init__`` (after
     calling ``super().__init__``); :meth:`constants` and ``repr`` then include them, so
@@ -234,6 +236,11 @@ class Strategy:
     def learning_gain(self, lam, z, sq_err, sig2):
         """Per-module learning gate: the responsibility itself, (5.10)/(8.4)."""
         return lam
+
+    def fd_learning_gain(self, lam, z, sq_err, sig2, gain):
+        """Per-module gate of the forward models' learning; ``gain`` is
+        :meth:`learning_gain` (the default returns it, so both nets share one gate)."""
+        return gain
 
     def step(self, lam, sig2, sq_err, z, cue, dt):
         """One update over ``dt``: the Euler step of :meth:`rates`."""
@@ -339,11 +346,12 @@ class Bayes(Strategy):
         """Rates of the HMM filter and of (5.6)."""
         p = self.params
         dlam = _bayes_rate(lam, sig2, sq_err, self.prior(lam, z, cue), p)
-        return (dlam, self.variance_rate(lam, sig2, sq_err),
+        return (dlam, self.variance_rate(lam, sig2, sq_err, z),
                 self._z_rate(lam, z, cue, sq_err, sig2))
 
-    def variance_rate(self, lam, sig2, sq_err):
-        """Rate of the filtered variances: (5.6), gated by the responsibility."""
+    def variance_rate(self, lam, sig2, sq_err, z):
+        """Rate of the filtered variances: (5.6), gated by the responsibility (``z``, the
+        strategy's state, is there for subclasses)."""
         return _variance_rate(lam, sig2, sq_err, self.params)
 
     def _z_rate(self, lam, z, cue, sq_err, sig2):
@@ -359,7 +367,7 @@ class Bayes(Strategy):
         mixed = (1 - p.switch_rate * dt) * lam + p.switch_rate * dt * self.prior(lam, z, cue)
         post = mixed * ca.exp(-p.kappa * dt * (e - ca.mmin(e)))
         lam2 = post / ca.sum1(post)
-        dsig2 = self.variance_rate(lam, sig2, sq_err)
+        dsig2 = self.variance_rate(lam, sig2, sq_err, z)
         return lam2, sig2 + dt * dsig2, z + dt * self._z_rate(lam, z, cue, sq_err, sig2)
 
 
@@ -414,9 +422,59 @@ class Robust(Consolidating):
 
     name = "robust"
 
-    def variance_rate(self, lam, sig2, sq_err):
+    def variance_rate(self, lam, sig2, sq_err, z):
         """(5.6) gated by the competent use ``lam_i c_i``."""
         return _variance_rate(lam * self.competence(sq_err, sig2), sig2, sq_err, self.params)
+
+
+@register
+class Novelty(Consolidating):
+    """:class:`Consolidating` in which an inexperienced module also learns, in its forward
+    model and its noise level, from data that no other module explains.
+
+    Under the responsibility gate alone a new, empty module never learns a new context
+    while a trained module keeps the responsibility (``lam ~ 0.007``, gated by
+    ``lam ** gate_power``): the trained module is then re-trained on the new context.
+    Context inference with creation of new contexts (COIN, Heald, Lengyel and Wolpert
+    2021) instead infers a new context when the data are not explained by the known ones,
+    and learns the new context's model from them. Here the unused module plays the new
+    context: with ``c_j`` the present :func:`competence` of module j and ``z_i`` its
+    competent use,
+
+        nu_i = prod_{j != i} (1 - c_j)          no other module explains the sample
+        f_i  = 1 / (1 + z_i / usage_scale)      module i is inexperienced
+        forward-model gate:  g_i + (1 - g_i) nu_i f_i
+        variance gate:       lam_i + (1 - lam_i) nu_i f_i   (in (5.6))
+
+    with ``g_i`` the consolidating gate (:meth:`Consolidating.learning_gain`). The
+    forward model and the variance of module i thus learn the unexplained data as they
+    would if module i were responsible, so the evidence can turn to it; its inverse model
+    (whose output enters the arm only in proportion to ``lam_i``, so that it must not
+    learn a feedback error it cannot act on) keeps ``g_i``. A module that explains the
+    data (``c_j ~ 1``) or is experienced (``z_i >> usage_scale``) is not affected; with
+    one module ``nu = 1`` and the gate is 1 (the module is then responsible anyway)."""
+
+    name = "novelty"
+
+    def _novel(self, sq_err, sig2, z):
+        """``nu_i f_i``: the sample is explained by no other module, module i is new."""
+        miss = 1 - self.competence(sq_err, sig2)
+        n = miss.numel()
+        others = [1] * n
+        for i in range(n):
+            for j in range(n):
+                if j != i:
+                    others[i] = others[i] * miss[j]
+        return ca.vertcat(*others) / (1 + z / self.params.usage_scale)
+
+    def fd_learning_gain(self, lam, z, sq_err, sig2, gain):
+        """``g_i + (1 - g_i) nu_i f_i``."""
+        return gain + (1 - gain) * self._novel(sq_err, sig2, z)
+
+    def variance_rate(self, lam, sig2, sq_err, z):
+        """(5.6) gated by ``lam_i + (1 - lam_i) nu_i f_i``."""
+        gate = lam + (1 - lam) * self._novel(sq_err, sig2, z)
+        return _variance_rate(gate, sig2, sq_err, self.params)
 
 
 @register
