@@ -256,3 +256,24 @@ def test_jobs_must_be_a_positive_integer(tmp_path):
     for bad in (0, -1, 1.5):
         with pytest.raises(ValueError, match=f"jobs must be an integer >= 1, got {bad!r}"):
             run_sections(["a"], tmp_path, registry=registry(a=_ok(1.0)), jobs=bad)
+
+
+def test_jobs_start_a_section_after_the_sections_it_reuses(tmp_path):
+    """``after``: b reuses what a trains, so the free slot takes c (registered later)
+    first, and b starts only once a has finished."""
+    import time
+
+    def timed(seconds):
+        def run(ctx):
+            t0 = time.time()
+            time.sleep(seconds)
+            return {"start": t0, "end": time.time()}
+        return run
+    reg = {"a": Section("a", timed(0.8), "A", 0), "b": Section("b", timed(0.1), "B", 1,
+                                                               after=("a",)),
+           "c": Section("c", timed(0.3), "C", 2)}
+    res, _ = run_sections(["a", "b", "c"], tmp_path, registry=reg, jobs=2)
+    assert res["c"]["start"] < res["a"]["end"] <= res["b"]["start"]
+    assert list(res) == ["a", "b", "c"]
+    alone, _ = run_sections(["b"], tmp_path / "alone", registry=reg, jobs=2)  # a not run
+    assert set(alone) == {"b"}

@@ -57,13 +57,15 @@ OPTIONS: dict = {}
 
 @dataclass(frozen=True)
 class Section:
-    """A registered section: name, function, report title, run order, ``--set`` keys."""
+    """A registered section: name, function, report title, run order, ``--set`` keys, and
+    the sections whose products it reuses (``after``)."""
 
     name: str
     func: object
     title: str
     order: int
     options: tuple = ()
+    after: tuple = ()
 
 
 class PlanError(ValueError):
@@ -176,7 +178,7 @@ option("cycle_proof", _check_switch)
 option("trace", _check_switch)
 
 
-def section(name, title=None, order=100, options=()):
+def section(name, title=None, order=100, options=(), after=()):
     """Register ``func(ctx) -> dict`` as the reproduce section ``name``.
 
     Parameters
@@ -190,8 +192,13 @@ def section(name, title=None, order=100, options=()):
     options : tuple of str
         ``--set`` keys the section accepts, each registered in :data:`OPTIONS` (patterns
         such as ``"gating.*"`` allowed). Default: none.
+    after : tuple of str
+        Sections that train what this one reuses (the controller's kinematic nets, task
+        checkpoints). With ``jobs > 1`` it starts once those of them in the same run have
+        finished, so that it does not wait for their locks; it does not make them run,
+        and a section that runs alone trains what it needs itself.
     """
-    options = tuple(options)
+    options, after = tuple(options), tuple(after)
     missing = [k for k in options if k not in OPTIONS]
     if missing:
         raise ValueError(f"section {name!r} declares option(s) {missing} that have no "
@@ -200,7 +207,7 @@ def section(name, title=None, order=100, options=()):
     def deco(func):
         if name in SECTIONS:
             raise ValueError(f"section {name!r} registered twice")
-        SECTIONS[name] = Section(name, func, title or name, order, options)
+        SECTIONS[name] = Section(name, func, title or name, order, options, after)
         return func
     return deco
 
@@ -448,8 +455,9 @@ def run_sections(names, out, quick=False, seed=0, options=None, registry=None, j
     registry : dict, optional
         Section name -> :class:`Section` (default :data:`SECTIONS`).
     jobs : int, default 1
-        Sections run at once, each in its own process (module docstring); they start in
-        registry order as slots free up.
+        Sections run at once, each in its own process (module docstring); as a slot
+        frees up, the first section in registry order whose ``after`` sections (see
+        :func:`section`) have finished starts.
 
     Returns
     -------
@@ -522,10 +530,15 @@ def _run_parallel(ctx, order, options, registry, jobs):
     returns the failures."""
     mp = multiprocessing.get_context("fork")
     pending, running, failures = list(order), {}, {}
+
+    def startable():  # the first pending section none of whose `after` is to finish
+        waiting = set(pending) | set(running)
+        return next((n for n in pending if not waiting & set(registry[n].after)), None)
     try:
         while pending or running:
-            while pending and len(running) < jobs:
-                name = pending.pop(0)
+            while pending and len(running) < jobs and (startable() or not running):
+                name = startable() or pending[0]
+                pending.remove(name)
                 recv, send = mp.Pipe(duplex=False)
                 proc = mp.Process(target=_worker, name=f"symmotor-{name}", daemon=False,
                                   args=(ctx, registry[name], options, registry, send,
@@ -533,10 +546,10 @@ def _run_parallel(ctx, order, options, registry, jobs):
                 proc.start()
                 send.close()
                 running[name] = (proc, recv)
-            ready = multiprocessing.connection.wait(
+            ended = multiprocessing.connection.wait(
                 [proc.sentinel for proc, _ in running.values()])
             for name, (proc, recv) in list(running.items()):
-                if proc.sentinel not in ready:
+                if proc.sentinel not in ended:
                     continue
                 proc.join()
                 try:

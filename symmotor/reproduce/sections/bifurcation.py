@@ -895,7 +895,8 @@ def _limit_figure(res, branch):
 
 # --------------------------------------------------------------------------- section
 @section("bifurcation", title="Bifurcations: rest point, gating regimes and learning loop "
-         "continued in their parameters", order=70, options=("strategy", "gating.*"))
+         "continued in their parameters", order=70, options=("strategy", "gating.*"),
+         after=("task1", "task2", "task3_stable"))
 def bifurcation(ctx):
     """Continuation of the three maps of the module docstring.
 

@@ -229,7 +229,8 @@ def _verdict(rest, gating, gating_frozen, learning):
 
 
 @section("full_controller", title="The full controller by machine: equilibria, spectra, "
-         "averaged dynamics and Floquet multipliers (chapter 8 extended)", order=60)
+         "averaged dynamics and Floquet multipliers (chapter 8 extended)", order=60,
+         after=("task1", "task2", "task3"))
 def full_controller(ctx):
     """Chapter 8's Lyapunov analysis on the full two-module controller (module docstring).
 

@@ -158,7 +158,7 @@ def trace_figure(rows, references, title):
 
 
 @section("task3_stable", title="Task 3 with gating that retains two behaviours", order=56,
-         options=("strategy", "gating.*", "cycle_proof", "trace"))
+         options=("strategy", "gating.*", "cycle_proof", "trace"), after=("task1", "task2"))
 def task3_stable(ctx):
     """Task 3 (task-1 module + empty module, curl field) with each gating strategy.
 
@@ -268,7 +268,7 @@ BLOCKS = (("null", 0.0, 0.0), ("curl", 40.0, 1.0), ("null", 0.0, 0.0), ("curl", 
 
 
 @section("alternating", title="Alternating contexts after task 3", order=57,
-         options=("strategy", "gating.*"))
+         options=("strategy", "gating.*"), after=("task3_stable",))
 def alternating(ctx):
     """Blocks of reaches switching between the null and curl fields (and the half-strength
     field of task 4) with learning on, from the task-3 modules of each strategy."""

@@ -335,7 +335,7 @@ def _matrix(out, names):
 
 
 @section("paradigms", title="Motor-adaptation paradigms with every gating strategy",
-         order=65, options=("strategy", "gating.*"))
+         order=65, options=("strategy", "gating.*"), after=("task1",))
 def paradigms(ctx):
     """Adaptation, after-effects, savings, interference, spontaneous and evoked recovery
     on the controller (curl field 40 N s/m, catch and channel trials), each strategy from

@@ -181,13 +181,15 @@ def _single_section(ctx, name, fig):
     return res
 
 
-@section("task1", title="Task 1: one module, unperturbed (Fig. 7-19)", order=50)
+@section("task1", title="Task 1: one module, unperturbed (Fig. 7-19)", order=50,
+         after=("inverse_dynamics",))
 def task1(ctx):
     """Task 1: one empty module trained ~650 reaches without a field (7.5.1)."""
     return _single_section(ctx, "task1", "7-19")
 
 
-@section("task2", title="Task 2: one module, curl field 40 N s/m (Fig. 7-20)", order=51)
+@section("task2", title="Task 2: one module, curl field 40 N s/m (Fig. 7-20)", order=51,
+         after=("inverse_dynamics",))
 def task2(ctx):
     """Task 2: one empty module trained ~650 reaches in the 40 N s/m curl field (7.5.1)."""
     return _single_section(ctx, "task2", "7-20")
@@ -244,7 +246,7 @@ def _two_module_rows(ctx, name, res, thesis_key):
 
 
 @section("task3", title="Task 3: task-1 module + empty module in the curl field (Fig. 7-21-7-24)",
-         order=52)
+         order=52, after=("task1",))
 def task3(ctx):
     """Task 3: the task-1 module and an empty one, lambda(0) = [.9, .1], curl field (7.5.2)."""
     res = _two_module(ctx, "task3", [0.9, 0.1], False)
@@ -252,7 +254,8 @@ def task3(ctx):
     return res
 
 
-@section("task3_nudged", title="Task 3 rerun with lambda(0) = [.01, .99] (Fig. 8-3)", order=53)
+@section("task3_nudged", title="Task 3 rerun with lambda(0) = [.01, .99] (Fig. 8-3)", order=53,
+         after=("task1",))
 def task3_nudged(ctx):
     """Task 3 rerun from lambda(0) = [.01, .99] (chapter 8)."""
     res = _two_module(ctx, "task3_nudged", [0.01, 0.99], False)
@@ -261,7 +264,7 @@ def task3_nudged(ctx):
 
 
 @section("task4", title="Task 4: modules of tasks 1 and 2 in the 20 N s/m field (Fig. 7-25, 7-26)",
-         order=54)
+         order=54, after=("task1", "task2"))
 def task4(ctx):
     """Task 4: modules of tasks 1 and 2 in the half-strength 20 N s/m field (7.5.3)."""
     res = _two_module(ctx, "task4", [0.9, 0.1], True)
