@@ -94,7 +94,15 @@ def cycle():
 
 
 @pytest.mark.skipif(not jit_available(), reason="needs a C compiler")
-def test_cycle_reaches_in_the_kernel_equal_the_compiled_move_bit_for_bit(cycle):
+@pytest.mark.parametrize("mode", ["reference", "fast"])
+def test_cycle_reaches_in_the_kernel_equal_the_compiled_move(mode, monkeypatch):
+    """Reference kernel: the compiled unrolled move bit for bit; fast kernel (the
+    default): within the agreement tolerance of the fast kernel (states 1e-10
+    relative)."""
+    monkeypatch.setenv("SYMMOTOR_KERNEL", mode)
+    move = MoveParams(duration=0.15, sim_time=0.15)
+    cycle = cyclemap.CycleMap(atrest.continuous_form(make(move=move)),
+                              goals=HOME + 0.2 * np.array([[0.0, 1.0], [1.0, 0.0]]))
     assert cycle.move == cycle._kernel_reach
     y = cycle.with_state(cycle.pack(), lam=[0.6, 0.4])
     compiled_move = cycle._functions("move")
@@ -102,9 +110,12 @@ def test_cycle_reaches_in_the_kernel_equal_the_compiled_move_bit_for_bit(cycle):
         target = np.r_[cycle.start, g]
         ref = np.asarray(compiled_move(y, target, cycle.Wk, cycle.hyper), float).ravel()
         got = cycle.move(y, target, cycle.Wk, cycle.hyper)
-        np.testing.assert_array_equal(got, ref)
+        if mode == "reference":
+            np.testing.assert_array_equal(got, ref)
+        else:
+            np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-12)
         assert not np.array_equal(got, y)
-        y = got
+        y = ref
 
 
 @pytest.mark.slow

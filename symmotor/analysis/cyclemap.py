@@ -105,9 +105,9 @@ class CycleMap:
         Responsibility and variance dynamics on.
     jit : bool
         Run the reaches in the controller's in-place kernel (``move_function(jit=
-        "kernel")``, bit-identical to the interpreted step) and compile their forward
-        sensitivity (cached by :func:`symmotor.util.codegen.compiled`); otherwise both
-        interpreted.
+        ctrl.kernel_jit())``: the fast kernel, or with ``SYMMOTOR_KERNEL=reference`` the
+        one bit-identical to the interpreted step) and compile their forward sensitivity
+        (cached by :func:`symmotor.util.codegen.compiled`); otherwise both interpreted.
     log : callable, optional
         ``log(message)``: called at most every 10 s during long runs of products with
         the count so far (progress; e.g. ``Context.log``).
@@ -133,7 +133,8 @@ class CycleMap:
         self.hyper = ctrl.hyper(field, learn=learn, gate=gate)
         self.field = dict(field or {})
         self._jit = bool(jit)
-        self._kernel = ctrl.move_function(jit="kernel") if jit and jit_available() else None
+        self._kernel = (ctrl.move_function(jit=ctrl.kernel_jit()) if jit and jit_available()
+                        else None)
         self.move = self._functions("move") if self._kernel is None else self._kernel_reach
         self._tangent = None
         self.products = 0
@@ -175,8 +176,8 @@ class CycleMap:
         return tuple(thread_map(self, (a, b)))
 
     def _kernel_reach(self, y, target, Wk, hyper):
-        """One reach of the slow state through the controller's in-place kernel (the
-        same numbers as the compiled ``cycle_move``, bit for bit)."""
+        """One reach of the slow state through the controller's in-place kernel (in the
+        reference mode the same numbers as the compiled ``cycle_move``, bit for bit)."""
         mv, parts, k = self._kernel.step, [], 0
         for i in range(1, 4 + 2 * self.ctrl.n):
             n = mv.numel_in(i)

@@ -43,7 +43,7 @@ from symmotor.model.plant import Plant
 from symmotor.model.simulate import rk4
 from symmotor.model.trajectory import min_jerk_expr
 from symmotor.networks.rbf import RBFNet, online_update, step_size
-from symmotor.util.codegen import compiled
+from symmotor.util.codegen import compiled, kernel_mode
 
 __all__ = ["ControllerParams", "Module", "Controller", "HYPER", "DIAG", "N_DIAG"]
 
@@ -419,6 +419,12 @@ class Controller:
         self._fns["step"] = fn
         return fn
 
+    @staticmethod
+    def kernel_jit():
+        """The :meth:`move_function` back end of the reaches by default: ``"fast"`` or
+        ``"kernel"`` (the reference), per :func:`~symmotor.util.codegen.kernel_mode`."""
+        return "fast" if kernel_mode() == "fast" else "kernel"
+
     def move_function(self, jit=True):
         """One whole reach (``move.n_steps`` steps from t = 0) as one Function:
         (s0, W..., V..., lam, sig2, z, target, Wk, hyper) -> (s, W..., V..., lam, sig2, z,
@@ -597,17 +603,18 @@ class Controller:
                 f"{left} {where}{grew}{also}; it is set by {cause}")
 
     def run_move(self, start, goal, field=None, learn=True, gate=None, cue=0.0,
-                 jit="kernel"):
+                 jit=None):
         """Simulate one reach from rest at ``start`` to ``goal`` and apply the learning.
 
         ``field`` holds the field's parameter values by name (its defaults otherwise),
         ``learn`` switches weight learning, ``gate`` the responsibility dynamics (default:
         as ``learn``), ``cue`` is the context cue, ``jit`` the back end of
-        :meth:`move_function` (``"kernel"``, the default: the in-place compiled loop,
-        bit-identical to the interpreted step; ``"fast"``: the same loop with
+        :meth:`move_function` (default :meth:`kernel_jit`, the in-place compiled loop in
+        the mode of :func:`~symmotor.util.codegen.kernel_mode`: ``"fast"``, the loop with
         reassociated, vectorised sums, within 1e-9 m of the others over the benchmark's
-        reaches; ``True``: the compiled unrolled move; ``False``: interpreted; all but
-        ``"fast"`` give the same numbers).
+        reaches, or ``"kernel"``, bit-identical to the interpreted step; ``True``: the
+        compiled unrolled move; ``False``: interpreted; all but ``"fast"`` give the same
+        numbers).
         Updates the modules' weights, ``lam``, ``sig2`` and ``z`` in place (those that
         evolve) and returns a dict of per-step arrays: ``t``, ``x``, ``xd``, ``xdd``,
         ``xdd_hat``, ``u``, ``xdot``, ``lam`` (each (n_steps, k)). Network inputs that
@@ -622,7 +629,7 @@ class Controller:
         arm.check_reach(np.vstack([start, goal]))
         s0 = np.r_[arm.ik(start), 0.0, 0.0]
         Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
-        f = self.move_function(jit=jit)
+        f = self.move_function(jit=self.kernel_jit() if jit is None else jit)
         args = [s0, *[m.id.W for m in self.modules], *[m.fd.W for m in self.modules],
                 self.lam, self.sig2, self.z, np.r_[start, goal], Wk,
                 self.hyper(field, learn, gate, cue)]

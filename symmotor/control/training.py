@@ -56,6 +56,7 @@ from symmotor.control.state import ControllerState
 from symmotor.model.params import TargetParams
 from symmotor.model.simulate import rms_error
 from symmotor.networks.rbf import DomainStats
+from symmotor.util.codegen import kernel_mode
 from symmotor.util.io import file_lock
 
 __all__ = ["train", "validate", "fingerprint", "perpendicular_error"]
@@ -76,6 +77,8 @@ def fingerprint(ctrl: Controller, block: Block, previous=""):
     h.update(repr((block.describe(), ctrl.params, repr(ctrl.strategy), ctrl.move,
                    ctrl.plant)).encode())
     h.update(ctrl.step_function().serialize().encode())
+    if kernel_mode() != "reference":  # its low bits differ: another file
+        h.update(f"kernel={kernel_mode()}".encode())
     ctrl.state.digest(h)
     if ctrl.ik is not None:
         h.update(np.ascontiguousarray(ctrl.ik.W).tobytes())

@@ -63,7 +63,7 @@ from symmotor.util.io import file_lock, write_atomic
 __all__ = ["compiled", "cache_dir", "jit_available", "tuned_helpers", "InplaceKernel",
            "inplace_kernel", "kernel_flags", "native_arch", "KERNEL_MODES",
            "REFERENCE_FLAGS", "FAST_FLAGS", "FAST_PREAMBLE", "HELPERS_VERSION",
-           "compiled_c", "step_work", "FoldKernel"]
+           "compiled_c", "step_work", "FoldKernel", "kernel_mode"]
 
 #: Version tag of the helper rewrite and the kernel driver (part of every cache key).
 HELPERS_VERSION = "helpers-2"
@@ -71,6 +71,28 @@ HELPERS_VERSION = "helpers-2"
 #: Kernel modes of :class:`InplaceKernel`: ``"reference"`` (bit-identical to the
 #: interpreted step) and ``"fast"`` (reassociated, vectorised sums).
 KERNEL_MODES = ("reference", "fast")
+
+
+
+def kernel_mode():
+    """The kernel mode the controller's reaches use by default: ``$SYMMOTOR_KERNEL``
+    (``"fast"`` or ``"reference"``), ``"fast"`` when unset.
+
+    ``"fast"`` agrees with the reference to the reported digits (within 1e-9 m of hand
+    position over the benchmark's reaches) but its low bits depend on the processor's
+    vector width; ``SYMMOTOR_KERNEL=reference`` gives the interpreted step's numbers bit
+    for bit on every machine.
+
+    Raises
+    ------
+    ValueError
+        If ``$SYMMOTOR_KERNEL`` is set to anything else (naming the value).
+    """
+    mode = os.environ.get("SYMMOTOR_KERNEL", "fast")
+    if mode not in KERNEL_MODES:
+        raise ValueError(f"SYMMOTOR_KERNEL={mode!r} must be one of {KERNEL_MODES}")
+    return mode
+
 
 #: gcc flags of the reference kernel: CasADi's arithmetic, operation by operation.
 REFERENCE_FLAGS = ("-O2", "-ffp-contract=off", "-fvect-cost-model=dynamic")

@@ -324,8 +324,8 @@ class GatingCycle:
     frozen, as a map of ``(y, p)`` with ``b_c = B_UNIT p``.
 
     Each reach starts from rest at the centre and runs the controller's compiled 5 ms
-    steps (``Controller.move_function(jit="kernel")``) with learning off and gating on,
-    so only (5.4)-(5.6) (or the strategy's own update) act. Coordinates: ``y = [log
+    steps (``Controller.move_function(jit=ctrl.kernel_jit())``) with learning off and
+    gating on, so only (5.4)-(5.6) (or the strategy's own update) act. Coordinates: ``y = [log
     (lambda_i / lambda_N) (i < N), log sigma_i^2, z]``, smooth up to the simplex's edges;
     ``z`` is included only if it feeds back on lambda or sigma^2 (the consolidating usage
     integral only gates learning, which is frozen here, and grows without bound: it has no
@@ -345,7 +345,7 @@ class GatingCycle:
         self.goals = centre_out_targets(tp)
         self.start = np.asarray(tp.center, float)
         self.s0 = np.r_[Arm(ctrl.arm_params).ik(self.start), 0.0, 0.0]
-        self.move = ctrl.move_function(jit="kernel")
+        self.move = ctrl.move_function(jit=ctrl.kernel_jit())
         self.W = [m.id.W.copy() for m in ctrl.modules]
         self.V = [m.fd.W.copy() for m in ctrl.modules]
         self.Wk = ctrl.ik.W if ctrl.ik is not None else np.zeros((0, 0))
