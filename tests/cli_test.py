@@ -146,11 +146,17 @@ def test_failed_section_is_recorded_exit_1_json_still_only_json(tmp_path):
     assert debug.stderr.strip().splitlines()[-1].startswith("symmotor: error: ")
 
 
+def _sigint_default():
+    """Ctrl-C as in a terminal even when the tests run as a background job (which starts
+    with SIGINT ignored, and a child inherits that)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.slow
 def test_ctrl_c_names_the_section_and_exits_130(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "symmotor", "reproduce", "--only",
                              "openloop", "--out", str(tmp_path / "out")],
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_sigint_default)
     for line in proc.stderr:
         if "[openloop] start" in line:
             break
@@ -172,7 +178,7 @@ def test_ctrl_c_with_sections_side_by_side_names_them_and_exits_130(tmp_path, to
     proc = subprocess.Popen([sys.executable, "-m", "symmotor", "reproduce", "--only",
                              "openloop,ideal_responsibility", "--jobs", "2", "--out",
                              str(tmp_path / "out")], stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=_sigint_default)
     started = set()
     for line in proc.stderr:
         started |= {n for n in ("openloop", "ideal_responsibility") if f"[{n}] start" in line}

@@ -552,11 +552,7 @@ def _run_parallel(ctx, order, options, registry, jobs):
                 if proc.sentinel not in ended:
                     continue
                 proc.join()
-                try:
-                    message = recv.recv() if recv.poll() else None
-                except EOFError:  # died without a word
-                    message = None
-                recv.close()
+                message = _message(recv)
                 del running[name]
                 if message is None:
                     _record_death(ctx, registry[name], proc.exitcode, failures, registry)
@@ -568,17 +564,34 @@ def _run_parallel(ctx, order, options, registry, jobs):
         # A terminal's Ctrl-C reaches the workers too; a signal to this process alone is
         # passed on to those still running after a moment.
         for proc, _ in running.values():
-            proc.join(2.0)
+            proc.join(0.5)
             if proc.exitcode is None:
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(proc.pid, signal.SIGINT)
-        for proc, _ in running.values():
+        stopped = []
+        for name, (proc, recv) in running.items():
             proc.join(60.0)
             if proc.exitcode is None:
                 proc.kill()
                 proc.join()
-        raise SectionInterrupted(", ".join(running) or "?") from None
+            message = _message(recv)
+            if message is not None and message[0] == "done":  # it finished meanwhile
+                if message[1] is not None:
+                    failures[name] = message[1]
+            else:
+                stopped.append(name)
+        raise SectionInterrupted(", ".join(stopped or running) or "?") from None
     return failures
+
+
+def _message(recv):
+    """The worker's report on ``recv``, or None if it died without one."""
+    try:
+        return recv.recv() if recv.poll() else None
+    except EOFError:
+        return None
+    finally:
+        recv.close()
 
 
 def _record_death(ctx, sec, exitcode, failures, registry):
