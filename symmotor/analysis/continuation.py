@@ -337,8 +337,9 @@ class NumericFunction(ca.Callback):
                 shifted = y.copy()
                 shifted[k] += sign * h
                 points.append((shifted, h))
-        values = (thread_map if self._parallel else _serial_map)(
-            lambda point: self.value(point[0][:self._n], point[0][self._n:]), points)
+        def at(point):
+            return self.value(point[0][:self._n], point[0][self._n:])
+        values = thread_map(at, points) if self._parallel else [at(p) for p in points]
         if self._central:
             cols = [(values[2 * k] - values[2 * k + 1]) / (2 * points[2 * k][1])
                     for k in range(len(y))]
@@ -460,10 +461,6 @@ def numeric_function(fun, n, n_params=1, *, jacobian=None, h=1e-6, central=True,
         raise ValueError(f"h must be finite and > 0, got {h!r}")
     return NumericFunction(name, fun, int(n), int(n_params), jacobian, float(h),
                            bool(central), bool(parallel))
-
-
-def _serial_map(fn, items):
-    return [fn(x) for x in items]
 
 
 def _norm(v: np.ndarray) -> float:

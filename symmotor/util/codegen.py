@@ -73,7 +73,6 @@ HELPERS_VERSION = "helpers-2"
 KERNEL_MODES = ("reference", "fast")
 
 
-
 def kernel_mode():
     """The kernel mode the controller's reaches use by default: ``$SYMMOTOR_KERNEL``
     (``"fast"`` or ``"reference"``), ``"fast"`` when unset.
