@@ -29,6 +29,7 @@ Recipe
 from __future__ import annotations
 
 import copy
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -625,9 +626,11 @@ class Controller:
         """
         if "arm" not in self._fns:  # building Arm's Functions costs ~5 ms: once
             self._fns["arm"] = Arm(self.arm_params)
+            self._fns["ik"] = functools.lru_cache(maxsize=1024)(
+                lambda x, y: tuple(self._fns["arm"].ik(np.array([x, y]))))
         arm = self._fns["arm"]
         arm.check_reach(np.vstack([start, goal]))
-        s0 = np.r_[arm.ik(start), 0.0, 0.0]
+        s0 = np.r_[self._fns["ik"](*map(float, np.ravel(start))), 0.0, 0.0]
         Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
         f = self.move_function(jit=self.kernel_jit() if jit is None else jit)
         args = [s0, *[m.id.W for m in self.modules], *[m.fd.W for m in self.modules],
@@ -636,7 +639,8 @@ class Controller:
         out = f(*args)
         out = [np.asarray(o, dtype=float) for o in out]
         diag = out[-1]
-        if not all((np.abs(o) <= _RANGE).all() for o in out):  # NaN compares False
+        if not all(o.max() <= _RANGE and o.min() >= -_RANGE for o in out if o.size):  # NaN
+            # compares False
             raise FloatingPointError(self._divergence(goal, args, out))
         n = self.n  # outputs: s, W_1..W_n, V_1..V_n, lam, sig2, z, diag
         if learn:
@@ -646,9 +650,10 @@ class Controller:
             self.lam, self.sig2, self.z = (o.ravel() for o in out[1 + 2 * n:4 + 2 * n])
         d = diag.T
         r = {name: d[:, rows] for name, rows in DIAG.items()}
+        u_id, u_fd = np.hstack([r["x"], r["xdot"], r["xd"]]), np.hstack([r["x"], r["xdot"], r["u"]])
         for m in self.modules:   # inputs outside a network's domain: counted, not clipped
-            m.id.stats.record(m.id.grid, np.hstack([r["x"], r["xdot"], r["xd"]]))
-            m.fd.stats.record(m.fd.grid, np.hstack([r["x"], r["xdot"], r["u"]]))
+            m.id.stats.record(m.id.grid, u_id)
+            m.fd.stats.record(m.fd.grid, u_fd)
         if self.ik is not None:
             self.ik.stats.record(self.ik.grid, np.vstack([r["x"], r["xd"]]))
         r["t"] = np.arange(self.move.n_steps) * self.move.dt

@@ -63,7 +63,7 @@ from symmotor.util.io import file_lock, write_atomic
 __all__ = ["compiled", "cache_dir", "jit_available", "tuned_helpers", "InplaceKernel",
            "inplace_kernel", "kernel_flags", "native_arch", "KERNEL_MODES",
            "REFERENCE_FLAGS", "FAST_FLAGS", "FAST_PREAMBLE", "HELPERS_VERSION",
-           "compiled_c", "step_work", "FoldKernel", "kernel_mode"]
+           "compiled_c", "step_work", "FoldKernel", "kernel_mode", "vector_math"]
 
 #: Version tag of the helper rewrite and the kernel driver (part of every cache key).
 HELPERS_VERSION = "helpers-2"
@@ -160,6 +160,38 @@ def native_arch():
     return _NATIVE["arch"]
 
 
+#: Declaration that lets gcc call glibc's vector ``exp`` (libmvec) in the fast kernel's
+#: loops over activation vectors (``SYMMOTOR_MVEC`` is defined by :func:`kernel_flags`
+#: when :func:`vector_math` finds libmvec).
+_MVEC_DECL = r"""#include <math.h>
+extern double exp(double) __attribute__((simd("notinbranch")));
+"""
+
+
+def vector_math():
+    """True when gcc links a loop of ``exp`` against glibc's vector math library
+    (``-lmvec``, x86-64 glibc 2.22 or later): the fast kernel then evaluates the Gaussians
+    of its activation vectors several at a time (results within a few units in the last
+    place of the scalar ``exp``). Probed once per process by compiling and linking a
+    small library."""
+    if "mvec" not in _NATIVE:
+        ok = False
+        try:
+            with tempfile.TemporaryDirectory() as tmp:
+                src = Path(tmp) / "probe.c"
+                src.write_text(_MVEC_DECL + "void probe(double* x, int n) { int i; "
+                               "for (i = 0; i < n; ++i) x[i] = exp(x[i]); }\n")
+                res = subprocess.run(["gcc", "-shared", "-fPIC", *FAST_FLAGS,
+                                      *(("-march=" + native_arch(),) if native_arch() else ()),
+                                      "-o", str(Path(tmp) / "probe.so"), str(src), "-lmvec",
+                                      "-lm"], capture_output=True, text=True, timeout=60)
+                ok = res.returncode == 0
+        except (OSError, subprocess.SubprocessError):
+            ok = False
+        _NATIVE["mvec"] = ok
+    return _NATIVE["mvec"]
+
+
 def kernel_flags(mode):
     """gcc flags of an :class:`InplaceKernel` in ``mode`` (one of :data:`KERNEL_MODES`).
 
@@ -177,7 +209,9 @@ def kernel_flags(mode):
         return REFERENCE_FLAGS
     if mode == "fast":
         arch = native_arch() if jit_available() else None
-        return FAST_FLAGS + ((f"-march={arch}",) if arch else ())
+        mvec = jit_available() and vector_math()
+        return (FAST_FLAGS + ((f"-march={arch}",) if arch else ())
+                + (("-DSYMMOTOR_MVEC", "-lmvec") if mvec else ()))
     raise ValueError(f"kernel mode must be one of {KERNEL_MODES}, not {mode!r}")
 
 
@@ -263,7 +297,9 @@ def _build(so, source, flags, label, verbose):
         try:
             src = source(tmp)
             tmp_so = Path(tmp) / so.name
-            cmd = ["gcc", "-shared", "-fPIC", *flags, "-o", str(tmp_so), str(src), "-lm"]
+            libs = [f for f in flags if f.startswith("-l")]  # after the source
+            cmd = ["gcc", "-shared", "-fPIC", *[f for f in flags if f not in libs], "-o",
+                   str(tmp_so), str(src), *libs, "-lm"]
             t0 = time.time()
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
@@ -339,6 +375,8 @@ _MTIMES_DENSE = r"""void casadi_mtimes_dense(const casadi_real* x, casadi_int nr
 #: Vector types of the fast kernel's helpers (``symmotor_vd``: ``SYMMOTOR_LANES`` doubles,
 #: 8 with AVX-512, else 4) and an unaligned load ``SYMMOTOR_LD``.
 FAST_PREAMBLE = r"""#define SYMMOTOR_LD(v, p) memcpy(&(v), (p), sizeof(v))
+#ifdef SYMMOTOR_MVEC
+""" + _MVEC_DECL + r"""#endif
 #if defined(__AVX512F__)
 #define SYMMOTOR_LANES 8
 typedef double symmotor_vd __attribute__((vector_size(64)));
@@ -379,6 +417,18 @@ _MTIMES_DENSE_FAST = r"""void casadi_mtimes_dense(const casadi_real* x, casadi_i
         z[j + i*ncol_x] = a0;
       }
     }
+  } else if (nrow_x == 2 && ncol_x < 2*L) {  /* short rows: scalar sums */
+    for (i=0; i<ncol_y; ++i) {
+      yy = y + i*ncol_x;
+      a0 = z[i*2];
+      a1 = z[1 + i*2];
+      for (k=0; k<ncol_x; ++k) {
+        a0 += x[2*k] * yy[k];
+        a1 += x[1 + 2*k] * yy[k];
+      }
+      z[i*2] = a0;
+      z[1 + i*2] = a1;
+    }
   } else if (nrow_x == 2) {
     const symmotor_vi lo = SYMMOTOR_LO, hi = SYMMOTOR_HI;
     for (i=0; i<ncol_y; ++i) {
@@ -400,10 +450,11 @@ _MTIMES_DENSE_FAST = r"""void casadi_mtimes_dense(const casadi_real* x, casadi_i
         SYMMOTOR_LD(u, xx + 6*L); s6 += u * __builtin_shuffle(yb, lo);
         SYMMOTOR_LD(u, xx + 7*L); s7 += u * __builtin_shuffle(yb, hi);
       }
-      for (; k+L/2<=ncol_x; k+=L/2) {  /* L/2 columns at a time */
-        symmotor_vd yv = {0};
-        for (l=0; l<L; ++l) yv[l] = yy[k + l/2];
-        SYMMOTOR_LD(u, x + 2*k); s0 += u * yv;
+      for (; k+L<=ncol_x; k+=L) {  /* L columns at a time */
+        xx = x + 2*k;
+        SYMMOTOR_LD(ya, yy + k);
+        SYMMOTOR_LD(u, xx); s0 += u * __builtin_shuffle(ya, lo);
+        SYMMOTOR_LD(u, xx + L); s1 += u * __builtin_shuffle(ya, hi);
       }
       s0 = ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7));
       a0 = z[i*2];
@@ -450,6 +501,69 @@ _KRON_DENSE = r"""void casadi_kron_dense(const casadi_real* a, casadi_int mA, ca
         a_val = a[i]; r[0] = a_val * b0; r[1] = a_val * b1; r[2] = a_val * b2;
         r[3] = a_val * b3; r += 4;
       }
+    }
+    return;
+  }
+  k = 0;
+  for (j=0; j<nA; ++j) {
+    for (s=0; s<nB; ++s) {
+      for (i=0; i<mA; ++i) {
+        a_val = a[j*mA + i];
+        for (rr=0; rr<mB; ++rr) {
+          r[k++] = a_val * b[s*mB + rr];
+        }
+      }
+    }
+  }
+}"""
+
+_KRON_DENSE_FAST = r"""void casadi_kron_dense(const casadi_real* a, casadi_int mA, casadi_int nA,
+                       const casadi_real* b, casadi_int mB, casadi_int nB,
+                       casadi_real* r) {
+  /* symmotor fast: CasADi's products (a Kronecker product has no sums, so the values
+     are CasADi's), written as 4-double vector stores when both factors are vectors. */
+  typedef double v4 __attribute__((vector_size(32)));
+  typedef long long i4 __attribute__((vector_size(32)));
+  casadi_int j, s, i, rr, k;
+  casadi_real a_val;
+  v4 av, bv;
+  if (nA == 1 && nB == 1 && mB == 4) {
+    SYMMOTOR_LD(bv, b);
+    for (i=0; i<mA; ++i) { av = a[i] * bv; memcpy(r + 4*i, &av, sizeof(av)); }
+    return;
+  }
+  if (nA == 1 && nB == 1 && mB == 3) {  /* four rows of a: three vectors */
+    const v4 b0 = {b[0], b[1], b[2], b[0]}, b1 = {b[1], b[2], b[0], b[1]},
+             b2 = {b[2], b[0], b[1], b[2]};
+    const i4 p0 = {0, 0, 0, 1}, p1 = {1, 1, 2, 2}, p2 = {2, 3, 3, 3};
+    for (i=0; i+4<=mA; i+=4) {
+      SYMMOTOR_LD(av, a + i);
+      bv = __builtin_shuffle(av, p0) * b0; memcpy(r + 3*i, &bv, sizeof(bv));
+      bv = __builtin_shuffle(av, p1) * b1; memcpy(r + 3*i + 4, &bv, sizeof(bv));
+      bv = __builtin_shuffle(av, p2) * b2; memcpy(r + 3*i + 8, &bv, sizeof(bv));
+    }
+    for (; i<mA; ++i) { r[3*i] = a[i] * b[0]; r[3*i+1] = a[i] * b[1]; r[3*i+2] = a[i] * b[2]; }
+    return;
+  }
+  if (nA == 1 && nB == 1 && mB == 2) {  /* four rows of a: two vectors */
+    const v4 b01 = {b[0], b[1], b[0], b[1]};
+    const i4 p0 = {0, 0, 1, 1}, p1 = {2, 2, 3, 3};
+    for (i=0; i+4<=mA; i+=4) {
+      SYMMOTOR_LD(av, a + i);
+      bv = __builtin_shuffle(av, p0) * b01; memcpy(r + 2*i, &bv, sizeof(bv));
+      bv = __builtin_shuffle(av, p1) * b01; memcpy(r + 2*i + 4, &bv, sizeof(bv));
+    }
+    for (; i<mA; ++i) { r[2*i] = a[i] * b[0]; r[2*i+1] = a[i] * b[1]; }
+    return;
+  }
+  if (nA == 1 && nB == 1) {  /* rows of mB: vectors of four, then the rest */
+    for (i=0; i<mA; ++i) {
+      a_val = a[i];
+      for (rr=0; rr+4<=mB; rr+=4) {
+        SYMMOTOR_LD(bv, b + rr); av = a_val * bv; memcpy(r + rr, &av, sizeof(av));
+      }
+      for (; rr<mB; ++rr) r[rr] = a_val * b[rr];
+      r += mB;
     }
     return;
   }
@@ -518,8 +632,9 @@ def tuned_helpers(src, fast=False):
     """
     out = src
     mtimes = _MTIMES_DENSE_FAST if fast else _MTIMES_DENSE
+    kron = _KRON_DENSE_FAST if fast else _KRON_DENSE
     for name, body in (("casadi_mtimes_dense", mtimes), ("casadi_copy", _COPY),
-                       ("casadi_clear", _CLEAR), ("casadi_kron_dense", _KRON_DENSE)):
+                       ("casadi_clear", _CLEAR), ("casadi_kron_dense", kron)):
         out = _replace_c_function(out, name, body)
     if fast:
         out = "#include <string.h>\n" + FAST_PREAMBLE + out
@@ -608,6 +723,7 @@ class InplaceKernel:
         flags = tuple(kernel_flags(mode) if flags is None else flags)
         self.flags = flags
         self.step, self.h, self.n_steps = step, float(h), int(n_steps)
+        self._shapes = [step.size_in(i) for i in range(step.n_in())]
         names_in, names_out = step.name_in(), step.name_out()
         if t_name not in names_in or step.numel_in(names_in.index(t_name)) != 1:
             raise ValueError(f"{step.name()}: needs a scalar input {t_name!r}")
@@ -858,10 +974,9 @@ class InplaceKernel:
 
     # -- numeric ----------------------------------------------------------------------
     def _buffer(self, i, value):
-        sp = self.step.sparsity_in(i)
-        shape = (sp.size1(), sp.size2())
+        shape = self._shapes[i]
         a = np.asarray(value, dtype=float)
-        if a.size != sp.numel():
+        if a.size != shape[0] * shape[1]:
             raise ValueError(f"{self.step.name()}: input {self.step.name_in(i)} must have "
                              f"shape {shape}, got {a.shape}")
         if a.shape != shape:
@@ -869,6 +984,11 @@ class InplaceKernel:
                 raise ValueError(f"{self.step.name()}: input {self.step.name_in(i)} must "
                                  f"have shape {shape}, got {a.shape}")
             a = a.reshape(shape)
+        if a.ndim == 2 and 1 < shape[0] <= 8 and not a.flags.f_contiguous:
+            b = np.empty(shape[::-1])  # row by row: numpy's transposing copy of a wide
+            for r in range(shape[0]):  # matrix with few rows is several times slower
+                b[:, r] = a[r]
+            return b.T
         return np.array(a, dtype=float, order="F", copy=True)
 
     def __call__(self, *args, n_steps=None, t0=0.0):
