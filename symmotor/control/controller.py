@@ -488,8 +488,9 @@ class Controller:
             raise ValueError(f"field must be a dict of parameter values by name "
                              f"{self.plant.field.names}, got {field!r}")
         p_field = self.plant.values(**(field or {}))
-        return np.r_[on * cp.alpha_id, on * cp.alpha_fd, cp.tol_id, cp.ramp_id,
-                     cp.tol_fd, cp.ramp_fd, 1.0 if gate else 0.0, cue, p_field]
+        return np.concatenate([[on * cp.alpha_id, on * cp.alpha_fd, cp.tol_id, cp.ramp_id,
+                                cp.tol_fd, cp.ramp_fd, 1.0 if gate else 0.0, cue],
+                               np.ravel(p_field)]).astype(float)
 
     def _divergence(self, goal, args, out):
         """The message of :meth:`run_move` for a move that left the finite numbers: the
@@ -630,11 +631,11 @@ class Controller:
                 lambda x, y: tuple(self._fns["arm"].ik(np.array([x, y]))))
         arm = self._fns["arm"]
         arm.check_reach(np.vstack([start, goal]))
-        s0 = np.r_[self._fns["ik"](*map(float, np.ravel(start))), 0.0, 0.0]
+        s0 = np.array(self._fns["ik"](*map(float, np.ravel(start))) + (0.0, 0.0))
         Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
         f = self.move_function(jit=self.kernel_jit() if jit is None else jit)
         args = [s0, *[m.id.W for m in self.modules], *[m.fd.W for m in self.modules],
-                self.lam, self.sig2, self.z, np.r_[start, goal], Wk,
+                self.lam, self.sig2, self.z, np.concatenate([np.ravel(start), np.ravel(goal)]), Wk,
                 self.hyper(field, learn, gate, cue)]
         out = f(*args)
         out = [np.asarray(o, dtype=float) for o in out]

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, reduce
 
 import casadi as ca
 import numpy as np
@@ -148,7 +148,8 @@ class Grid:
         u = np.atleast_2d(u)
         lo, hi = np.array(self.lower), np.array(self.upper)
         slack = rtol * (hi - lo)
-        return np.any((u < lo - slack) | (u > hi + slack), axis=1)
+        bad = (u < lo - slack) | (u > hi + slack)
+        return reduce(np.logical_or, bad.T)  # faster than any(axis=1) over short rows
 
     def to_dict(self):
         """JSON-safe description (the constructor's keywords)."""

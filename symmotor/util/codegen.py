@@ -597,6 +597,163 @@ _CLEAR = r"""void casadi_clear(casadi_real* x, casadi_int n) {
 }"""
 
 
+#: Loops of the fast kernel's driver over a 2-row weight ``W`` (``n`` columns). Each is
+#: one function called for every weight, never a copy inlined per weight: with
+#: ``-fassociative-math`` two copies of one loop may be compiled with different sums, and
+#: identical modules must stay identical.
+_FAST_DRIVER_HELPERS = r"""static __attribute__((noinline)) void symmotor_rank1_2(
+    casadi_real* __restrict W, const casadi_real* __restrict g, casadi_int n,
+    casadi_real rc0, casadi_real rc1) {
+  /* W += (rc0, rc1)^T g^T, two rows per vector lane pair */
+  const symmotor_vi lo = SYMMOTOR_LO, hi = SYMMOTOR_HI;
+  symmotor_vd rc, gv, u;
+  casadi_int i;
+  for (i = 0; i < SYMMOTOR_LANES; ++i) rc[i] = i % 2 ? rc1 : rc0;
+  for (i = 0; i + SYMMOTOR_LANES <= n; i += SYMMOTOR_LANES) {
+    SYMMOTOR_LD(gv, g + i);
+    SYMMOTOR_LD(u, W + 2 * i);
+    u += rc * __builtin_shuffle(gv, lo);
+    memcpy(W + 2 * i, &u, sizeof(u));
+    SYMMOTOR_LD(u, W + 2 * i + SYMMOTOR_LANES);
+    u += rc * __builtin_shuffle(gv, hi);
+    memcpy(W + 2 * i + SYMMOTOR_LANES, &u, sizeof(u));
+  }
+  for (; i < n; ++i) {
+    W[2 * i] += rc0 * g[i];
+    W[1 + 2 * i] += rc1 * g[i];
+  }
+}
+
+static __attribute__((noinline)) void symmotor_fused_2(
+    casadi_real* __restrict W, const casadi_real* __restrict gp,
+    const casadi_real* __restrict gc, casadi_int n, int pend, casadi_real rc0,
+    casadi_real rc1, casadi_real* __restrict y) {
+  /* y = W gc after W += (rc0, rc1)^T gp^T when pend: one pass over W, four accumulators */
+  const symmotor_vi lo = SYMMOTOR_LO, hi = SYMMOTOR_HI;
+  const casadi_int L = SYMMOTOR_LANES;
+  symmotor_vd s0 = {0}, s1 = {0}, s2 = {0}, s3 = {0}, rc, u, ga, gb;
+  casadi_real y0 = 0, y1 = 0;
+  casadi_int i;
+  for (i = 0; i < L; ++i) rc[i] = i % 2 ? rc1 : rc0;
+  if (pend) {
+    for (i = 0; i + 2 * L <= n; i += 2 * L) {
+      SYMMOTOR_LD(ga, gp + i); SYMMOTOR_LD(gb, gc + i);
+      SYMMOTOR_LD(u, W + 2 * i); u += rc * __builtin_shuffle(ga, lo);
+      memcpy(W + 2 * i, &u, sizeof(u)); s0 += u * __builtin_shuffle(gb, lo);
+      SYMMOTOR_LD(u, W + 2 * i + L); u += rc * __builtin_shuffle(ga, hi);
+      memcpy(W + 2 * i + L, &u, sizeof(u)); s1 += u * __builtin_shuffle(gb, hi);
+      SYMMOTOR_LD(ga, gp + i + L); SYMMOTOR_LD(gb, gc + i + L);
+      SYMMOTOR_LD(u, W + 2 * i + 2 * L); u += rc * __builtin_shuffle(ga, lo);
+      memcpy(W + 2 * i + 2 * L, &u, sizeof(u)); s2 += u * __builtin_shuffle(gb, lo);
+      SYMMOTOR_LD(u, W + 2 * i + 3 * L); u += rc * __builtin_shuffle(ga, hi);
+      memcpy(W + 2 * i + 3 * L, &u, sizeof(u)); s3 += u * __builtin_shuffle(gb, hi);
+    }
+    for (; i < n; ++i) {
+      W[2 * i] += rc0 * gp[i];
+      W[1 + 2 * i] += rc1 * gp[i];
+      y0 += W[2 * i] * gc[i];
+      y1 += W[1 + 2 * i] * gc[i];
+    }
+  } else {
+    for (i = 0; i + 2 * L <= n; i += 2 * L) {
+      SYMMOTOR_LD(gb, gc + i);
+      SYMMOTOR_LD(u, W + 2 * i); s0 += u * __builtin_shuffle(gb, lo);
+      SYMMOTOR_LD(u, W + 2 * i + L); s1 += u * __builtin_shuffle(gb, hi);
+      SYMMOTOR_LD(gb, gc + i + L);
+      SYMMOTOR_LD(u, W + 2 * i + 2 * L); s2 += u * __builtin_shuffle(gb, lo);
+      SYMMOTOR_LD(u, W + 2 * i + 3 * L); s3 += u * __builtin_shuffle(gb, hi);
+    }
+    for (; i < n; ++i) {
+      y0 += W[2 * i] * gc[i];
+      y1 += W[1 + 2 * i] * gc[i];
+    }
+  }
+  s0 = (s0 + s1) + (s2 + s3);
+  for (i = 0; i < L; i += 2) { y0 += s0[i]; y1 += s0[i + 1]; }
+  y[0] = y0;
+  y[1] = y1;
+}
+"""
+
+
+#: The same passes over a 2-row ``W`` whose activation is ``kron(a, b)`` with ``b`` of
+#: ``@M@`` rows, given as its factors: column ``p M + r`` has ``g = a_p b_r``. The update
+#: adds ``a_p (rc b_r)``; the product sums ``b_r (sum_p a_p W[:, p M + r])``, so the
+#: activation vector is never written.
+_FAST_KRON_HELPERS = r"""static __attribute__((noinline)) void symmotor_rank1_kron2_@M@(
+    casadi_real* __restrict W, const casadi_real* __restrict a,
+    const casadi_real* __restrict b, casadi_int na, casadi_real rc0, casadi_real rc1) {
+  enum { T = 2 * @M@ };
+  casadi_real rcb[T];
+  casadi_int p, t;
+  for (t = 0; t < T; ++t) rcb[t] = (t % 2 ? rc1 : rc0) * b[t / 2];
+  for (p = 0; p < na; ++p) {
+    const casadi_real ap = a[p];
+    casadi_real* __restrict w = W + T * p;
+    for (t = 0; t < T; ++t) w[t] += ap * rcb[t];
+  }
+}
+
+static __attribute__((noinline)) void symmotor_fused_kron2_@M@(
+    casadi_real* __restrict W, const casadi_real* __restrict ap,
+    const casadi_real* __restrict bp, const casadi_real* __restrict ac,
+    const casadi_real* __restrict bc, casadi_int na, int pend, casadi_real rc0,
+    casadi_real rc1, casadi_real* __restrict y) {
+  /* y = W g(ac, bc) after W += (rc0, rc1)^T g(ap, bp)^T when pend: per a_p, its T
+     numbers of W as NV vectors, four a_p at a time into four sets of accumulators */
+  enum { T = 2 * @M@, L = SYMMOTOR_LANES, NV = T % L ? 0 : T / L };
+  casadi_real rcb[T], sum[T], y0 = 0, y1 = 0;
+  casadi_int p, t, v;
+  for (t = 0; t < T; ++t) rcb[t] = (t % 2 ? rc1 : rc0) * bp[t / 2];
+  if (NV) {
+    symmotor_vd r[NV ? NV : 1], s[4][NV ? NV : 1], u;
+    for (v = 0; v < NV; ++v) {
+      SYMMOTOR_LD(r[v], rcb + v * L);
+      s[0][v] = s[1][v] = s[2][v] = s[3][v] = (symmotor_vd) {0};
+    }
+    for (p = 0; p < (na & ~(casadi_int) 3); p += 4) {
+      for (t = 0; t < 4; ++t) {
+        casadi_real* w = W + T * (p + t);
+        const casadi_real a1 = ap[p + t], a2 = ac[p + t];
+        for (v = 0; v < NV; ++v) {
+          SYMMOTOR_LD(u, w + v * L);
+          if (pend) { u += a1 * r[v]; memcpy(w + v * L, &u, sizeof(u)); }
+          s[t][v] += a2 * u;
+        }
+      }
+    }
+    for (; p < na; ++p) {
+      casadi_real* w = W + T * p;
+      for (v = 0; v < NV; ++v) {
+        SYMMOTOR_LD(u, w + v * L);
+        if (pend) { u += ap[p] * r[v]; memcpy(w + v * L, &u, sizeof(u)); }
+        s[0][v] += ac[p] * u;
+      }
+    }
+    for (v = 0; v < NV; ++v) {
+      u = (s[0][v] + s[1][v]) + (s[2][v] + s[3][v]);
+      memcpy(sum + v * L, &u, sizeof(u));
+    }
+  } else {
+    for (t = 0; t < T; ++t) sum[t] = 0;
+    for (p = 0; p < na; ++p) {
+      casadi_real* w = W + T * p;
+      for (t = 0; t < T; ++t) {
+        if (pend) w[t] += ap[p] * rcb[t];
+        sum[t] += ac[p] * w[t];
+      }
+    }
+  }
+  for (t = 0; t < T; t += 2) {
+    y0 += bc[t / 2] * sum[t];
+    y1 += bc[t / 2] * sum[t + 1];
+  }
+  y[0] = y0;
+  y[1] = y1;
+}
+"""
+
+
 def _replace_c_function(src, name, body):
     """``src`` with the definition ``void name(...) {...}`` replaced by ``body``."""
     m = re.search(r"^void " + re.escape(name) + r"\(", src, flags=re.M)
@@ -670,6 +827,47 @@ def _rank_one(expr, W):
             or not gT.is_dense() or not W.is_dense() or not rate.is_dense()):
         return None
     return rate, c, gT
+
+
+_LEAF_OPS = (ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST, ca.OP_PARAMETER)
+
+
+def _shared_nodes(a_in, a_out, b_in, b_out):
+    """The nodes of ``Function(a_in, a_out)`` that ``Function(b_in, b_out)`` reads: those
+    used by one of its own operations or returned by it (constants and multi-output calls
+    aside). Passed from the first Function to the second, they are computed once."""
+    fa = ca.Function("a", a_in, a_out)
+    mine = {}
+    for q in range(fa.n_instructions()):
+        if fa.instruction_id(q) not in _LEAF_OPS:
+            e = fa.instruction_MX(q)
+            mine[e.__hash__()] = e
+    fb = ca.Function("b", b_in, b_out)
+    found = {}
+    for q in range(fb.n_instructions()):
+        if fb.instruction_id(q) in _LEAF_OPS:
+            continue
+        e = fb.instruction_MX(q)
+        if e.__hash__() in mine:
+            continue
+        for j in range(e.n_dep()):
+            d = e.dep(j)
+            if d.__hash__() in mine and d.n_primitives() == 1 and not d.is_constant():
+                found[d.__hash__()] = d
+    for e in b_out:
+        if e.__hash__() in mine:
+            found[e.__hash__()] = e
+    return list(found.values())
+
+
+def _kron_factors(e):
+    """True when ``e`` is ``kron(a, b)`` of two dense columns with 2 to 8 rows in ``b``
+    (the last factor of an RBF net's activation, :meth:`symmotor.networks.rbf.Grid`)."""
+    if not e.is_op(ca.OP_KRON):
+        return False
+    a, b = e.dep(0), e.dep(1)
+    return (a.size2() == 1 and b.size2() == 1 and a.is_dense() and b.is_dense()
+            and 2 <= b.size1() <= 8)
 
 
 class InplaceKernel:
@@ -774,12 +972,18 @@ class InplaceKernel:
                         f"{names_in[rank1[j][0]]}, which the kernel updates in place")
         self.weights = [(rank1[k][0], k) for k in r_keys]   # (input index, output index)
         self.small, self.post_out = small, post
+        pre_rec = [k for k in self.records if k not in post]
+        others = [outs[k] for k in small + pre_rec]
+        self.deferred = (self._deferrable(ins, news, rank1, post_exprs, others)
+                         if self.mode == "fast" else {})
         pre_outs, pre_names = [], []
         self.pre_parts, self.g_alias = [], {}  # (part, output index) of pre's first outputs
         for k in r_keys:
             rate, c, gT = rank1[k][1]
             parts = [("rate", rate), ("c", c), ("g", gT)]
-            if self.mode == "fast":  # one copy of an activation vector shared by weights
+            if k in self.deferred:  # its activation comes from pre_a
+                parts = parts[:2]
+            elif self.mode == "fast":  # one copy of an activation vector shared by weights
                 same = [j for j in self.pre_parts if j[0] == "g"
                         and ca.is_equal(rank1[j[1]][1][2], gT, 1)]
                 if same:
@@ -789,16 +993,93 @@ class InplaceKernel:
                 pre_outs.append(e)
                 pre_names.append(f"{names_out[k]}_{part}")
                 self.pre_parts.append((part, k))
-        pre_rec = [k for k in self.records if k not in post]
-        pre_outs += [outs[k] for k in small + pre_rec]
+        pre_outs += others
         pre_names += [names_out[k] for k in small + pre_rec]
         self.pre_rec = pre_rec
         base = step.name()
-        self.pre = ca.Function(f"{base}_pre", ins, pre_outs, names_in, pre_names)
+        self.pre_a = None
+        if self.deferred:  # pre cut at the deferred products: pre_a -> products -> pre
+            acts = []  # (activation, symbol)
+            y_syms = {}
+            for k, (prod, rhs) in self.deferred.items():
+                if not any(ca.is_equal(rhs, e, 0) for e, _ in acts):
+                    acts.append((rhs, ca.MX.sym(f"g{len(acts)}", rhs.sparsity())))
+                y_syms[k] = ca.MX.sym(f"{names_out[k]}_Wg", prod.sparsity())
+            pre_outs = ca.graph_substitute(
+                pre_outs, [self.deferred[k][0] for k in y_syms] + [e for e, _ in acts],
+                list(y_syms.values()) + [v for _, v in acts])
+            self.act_of = {k: next(q for q, (e, _) in enumerate(acts)
+                                   if ca.is_equal(rhs, e, 0))
+                           for k, (_, rhs) in self.deferred.items()}
+            # an activation kron(a, b) that pre does not read itself is passed as its two
+            # factors: the driver's pass forms each g_j = a_p b_r where it needs it
+            self.act_needed = [any(ca.depends_on(e, v) for e in pre_outs) for _, v in acts]
+            self.act_parts = [[e.dep(0), e.dep(1)] if _kron_factors(e) and not needed
+                              else [e] for (e, _), needed in zip(acts, self.act_needed)]
+            a_outs = [e for parts in self.act_parts for e in parts]
+            a_names = [f"g{q}_{j}" for q, parts in enumerate(self.act_parts)
+                       for j in range(len(parts))]
+            g_in = [(q, v) for q, (_, v) in enumerate(acts) if self.act_needed[q]]
+            extra = list(y_syms.values()) + [v for _, v in g_in]
+            # what pre_a computes on the way to the activations is passed on, not redone
+            shared = _shared_nodes(ins, a_outs, ins + extra, pre_outs)
+            self.n_shared = [e.nnz() for e in shared]
+            shared_syms = [ca.MX.sym(f"h{j}", e.sparsity()) for j, e in enumerate(shared)]
+            pre_outs = ca.graph_substitute(pre_outs, shared, shared_syms)
+            self.pre_a = ca.Function(f"{base}_pre_a", ins, a_outs + shared, names_in,
+                                     a_names + [f"h{j}" for j in range(len(shared))])
+            self.pre = ca.Function(
+                f"{base}_pre", ins + extra + shared_syms, pre_outs,
+                names_in + [f"{names_out[k]}_Wg" for k in y_syms]
+                + [f"g{q}" for q, _ in g_in] + [f"h{j}" for j in range(len(shared))],
+                pre_names)
+        else:
+            self.pre = ca.Function(f"{base}_pre", ins, pre_outs, names_in, pre_names)
         self.post = ca.Function(f"{base}_post", ins + [news[k] for k in cut_keys],
                                 post_exprs, names_in + [names_out[k] + "_new" for k in cut_keys],
                                 [names_out[k] for k in post])
         self.cut_keys = cut_keys
+
+    @staticmethod
+    def _deferrable(ins, news, rank1, post_exprs, others):
+        """The rank-one updates of the fast mode that can wait for the next step's product:
+        ``{output index: (product W g, activation g)}``.
+
+        A 2-row weight ``W`` qualifies when ``post`` does not read its new value and its only
+        use in ``pre`` is one product ``W g`` with the activation of its own update
+        (``W + rate c g^T``). The driver then applies step k's update in the pass over ``W``
+        that forms step k+1's product (and once more after the last step): ``W`` is read
+        and written once per step instead of being read for the product and again for the
+        update. The values of the updated weights are the same; only the product's sums
+        run in another order.
+        """
+        cands = {k for k, (i, _) in rank1.items() if ins[i].size1() == 2
+                 and not any(ca.depends_on(e, news[k]) for e in post_exprs)}
+        while cands:
+            exprs = [e for k, (_, parts) in rank1.items()
+                     for e in (parts[:2] if k in cands else parts)] + others
+            probe = ca.Function("probe", ins, exprs)
+            found, seen = {}, {}
+            for q in range(probe.n_instructions()):
+                if probe.instruction_id(q) != ca.OP_MTIMES:
+                    continue
+                e = probe.instruction_MX(q)
+                for k in cands:
+                    if ca.is_equal(e.dep(1), ins[rank1[k][0]], 0):
+                        seen[k] = seen.get(k, 0) + 1
+                        found[k] = (e, e.dep(2))
+            ok = {k for k in cands if seen.get(k) == 1 and found[k][0].dep(0).is_zero()
+                  and ca.is_equal(rank1[k][1][2], found[k][1].T, 2)}
+            if ok:
+                nodes = [found[k][0] for k in ok]
+                syms = [ca.MX.sym("y", e.sparsity()) for e in nodes]
+                sub = ca.graph_substitute(exprs, nodes, syms)
+                ok = {k for k in ok
+                      if not any(ca.depends_on(e, ins[rank1[k][0]]) for e in sub)}
+            if ok == cands:
+                return {k: found[k] for k in sorted(cands)}
+            cands = ok
+        return {}
 
     # -- C driver ---------------------------------------------------------------------
     def _driver(self, name):
@@ -823,6 +1104,17 @@ class InplaceKernel:
         for k in self.small + [k for k in self.post_out if k in out_state]:
             tmp[("s", k)] = off
             off += step.nnz_out(k)
+        for k in self.deferred:  # the product W g and the pending (rate c)
+            tmp[("y", k)], tmp[("rc", k)] = off, off + 2
+            off += 4
+        acts = self.act_parts if self.deferred else []
+        for q, parts in enumerate(acts):  # this step's and the last step's activation
+            size = sum(e.numel() for e in parts)
+            tmp[("ga", q)], tmp[("gb", q)] = off, off + size
+            off += 2 * size
+        for j, nnz in enumerate(self.n_shared if self.deferred else []):
+            tmp[("h", j)] = off
+            off += nnz
         n_tmp = off
         rec_off, r = {}, 0
         for k in self.records:
@@ -839,6 +1131,10 @@ class InplaceKernel:
 
         lines = []
         a = lines.append
+        if self.mode == "fast":
+            a(_FAST_DRIVER_HELPERS)
+            for mb in sorted({p[1].numel() for p in acts if len(p) == 2}):
+                a(_FAST_KRON_HELPERS.replace("@M@", str(mb)))
         a(f"CASADI_SYMBOL_EXPORT int {name}_run(casadi_int n_steps, casadi_real t0, "
           "casadi_real h, casadi_real** x, const casadi_real** p, casadi_real* rec, "
           "casadi_int* applied) {")
@@ -852,16 +1148,48 @@ class InplaceKernel:
         a("  if (r2 > sz_res) sz_res = r2;")
         a("  if (i2 > sz_iw) sz_iw = i2;")
         a("  if (w2 > sz_w) sz_w = w2;")
+        if self.deferred:
+            a(f"  {name}_pre_a_work(&a2, &r2, &i2, &w2);")
+            a("  if (a2 > sz_arg) sz_arg = a2;")
+            a("  if (r2 > sz_res) sz_res = r2;")
+            a("  if (i2 > sz_iw) sz_iw = i2;")
+            a("  if (w2 > sz_w) sz_w = w2;")
         a("  arg = (const casadi_real**) malloc(sizeof(casadi_real*) * (sz_arg + 1));")
         a("  res = (casadi_real**) malloc(sizeof(casadi_real*) * (sz_res + 1));")
         a("  iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));")
         a("  w = (casadi_real*) malloc(sizeof(casadi_real) * (sz_w + 1));")
         a(f"  tmp = (casadi_real*) malloc(sizeof(casadi_real) * {n_tmp + 1});")
         a("  if (!arg || !res || !iw || !w || !tmp) flag = 2;")
+        if self.deferred:
+            nd, na = len(self.deferred), len(acts)
+            a(f"  casadi_real *gcur[{na}], *gprev[{na}], *gsw; int pend[{nd}] = {{0}};")
+            for q in range(na):
+                a(f"  if (tmp) {{ gcur[{q}] = tmp + {tmp[('ga', q)]}; "
+                  f"gprev[{q}] = tmp + {tmp[('gb', q)]}; }}")
         a("  for (k = 0; k < n_steps && !flag; ++k) {")
         a("    t = t0 + k * h;")
         for i in range(n_in):
             a(f"    arg[{i}] = {in_ptr(i)};")
+        if self.deferred:
+            r = 0
+            for q, parts in enumerate(acts):
+                at = 0
+                for e in parts:
+                    a(f"    res[{r}] = gcur[{q}] + {at};")
+                    r, at = r + 1, at + e.numel()
+            for j in range(len(self.n_shared)):
+                a(f"    res[{r + j}] = tmp + {tmp[('h', j)]};")
+            a(f"    if ({name}_pre_a(arg, res, iw, w, 0)) {{ flag = 1; break; }}")
+            for d, (k, j) in enumerate(self._deferred_slots()):
+                i, q, rc = self.weights[j][0], self.act_of[k], tmp[("rc", k)]
+                a(f"    {self._pass_call(q, 'fused', f'x[{slot[i]}]')}, pend[{d}], "
+                  f"tmp[{rc}], tmp[{rc + 1}], tmp + {tmp[('y', k)]});")
+                a(f"    arg[{n_in + d}] = tmp + {tmp[('y', k)]};")
+            needed = [q for q in range(na) if self.act_needed[q]]
+            for r, q in enumerate(needed):
+                a(f"    arg[{n_in + nd + r}] = gcur[{q}];")
+            for j in range(len(self.n_shared)):
+                a(f"    arg[{n_in + nd + len(needed) + j}] = tmp + {tmp[('h', j)]};")
         ro = 0
         for part, k in self.pre_parts:
             a(f"    res[{ro}] = tmp + {tmp[(part, k)]};")
@@ -873,35 +1201,22 @@ class InplaceKernel:
             a(f"    res[{ro}] = rec ? rec + k * {n_rec} + {rec_off[k]} : 0;")
             ro += 1
         a(f"    if ({name}_pre(arg, res, iw, w, 0)) {{ flag = 1; break; }}")
+        deferred = dict(self._deferred_slots())
         for j, (i, k) in enumerate(self.weights):
             m, n = step.size1_out(k), step.size2_out(k)
+            if k in deferred:  # applied in the next product's pass (or after the loop)
+                d, rc = list(deferred).index(k), tmp[("rc", k)]
+                a(f"    rate = tmp[{tmp[('rate', k)]}]; c = tmp + {tmp[('c', k)]};")
+                a(f"    tmp[{rc}] = rate * c[0]; tmp[{rc + 1}] = rate * c[1];")
+                a(f"    pend[{d}] = c[0] != 0 || c[1] != 0;")
+                a(f"    if (pend[{d}]) ++applied[{j}];")
+                continue
             a(f"    rate = tmp[{tmp[('rate', k)]}]; c = tmp + {tmp[('c', k)]}; "
               f"g = tmp + {tmp[('g', k)]}; W = x[{slot[i]}];")
             if m == 2 and self.mode == "fast":  # (rate c) g^T, two rows per vector lane pair
-                a("    {")
-                a("      const casadi_real c0 = c[0], c1 = c[1];")
-                a("      if (c0 != 0 || c1 != 0) {")
-                a("        const casadi_real rc0 = rate * c0, rc1 = rate * c1;")
-                a("        const symmotor_vi lo = SYMMOTOR_LO, hi = SYMMOTOR_HI;")
-                a("        symmotor_vd rc, gv, u;")
-                a("        casadi_real* __restrict Wr = W;")
-                a("        const casadi_real* __restrict gr = g;")
-                a("        for (i = 0; i < SYMMOTOR_LANES; ++i) rc[i] = i % 2 ? rc1 : rc0;")
-                a(f"        for (i = 0; i + SYMMOTOR_LANES <= {n}; i += SYMMOTOR_LANES) {{")
-                a("          SYMMOTOR_LD(gv, gr + i);")
-                a("          SYMMOTOR_LD(u, Wr + 2 * i);")
-                a("          u += rc * __builtin_shuffle(gv, lo);")
-                a("          memcpy(Wr + 2 * i, &u, sizeof(u));")
-                a("          SYMMOTOR_LD(u, Wr + 2 * i + SYMMOTOR_LANES);")
-                a("          u += rc * __builtin_shuffle(gv, hi);")
-                a("          memcpy(Wr + 2 * i + SYMMOTOR_LANES, &u, sizeof(u));")
-                a("        }")
-                a(f"        for (; i < {n}; ++i) {{")
-                a("          Wr[2 * i] += rc0 * gr[i];")
-                a("          Wr[1 + 2 * i] += rc1 * gr[i];")
-                a("        }")
-                a(f"        ++applied[{j}];")
-                a("      }")
+                a("    if (c[0] != 0 || c[1] != 0) {")
+                a(f"      symmotor_rank1_2(W, g, {n}, rate * c[0], rate * c[1]);")
+                a(f"      ++applied[{j}];")
                 a("    }")
             elif m <= 4:  # factors in registers: W cannot alias them, the loop vectorises
                 cs = [f"c{r}" for r in range(m)]
@@ -942,12 +1257,38 @@ class InplaceKernel:
             if nnz:
                 a(f"    memcpy(x[{slot[out_state[k]]}], tmp + {tmp[('s', k)]}, "
                   f"{nnz} * sizeof(casadi_real));")
+        if self.deferred:
+            for q in range(na):
+                a(f"    gsw = gcur[{q}]; gcur[{q}] = gprev[{q}]; gprev[{q}] = gsw;")
         a("  }")
+        for d, (k, j) in enumerate(self._deferred_slots()):  # the last step's updates
+            i, q, rc = self.weights[j][0], self.act_of[k], tmp[("rc", k)]
+            a(f"  if (!flag && pend[{d}]) {self._pass_call(q, 'rank1', f'x[{slot[i]}]')}, "
+              f"tmp[{rc}], tmp[{rc + 1}]);")
         a("  free(arg); free(res); free(iw); free(w); free(tmp);")
         a("  return flag;")
         a("}")
         self.n_rec = n_rec
         return "\n".join(lines) + "\n"
+
+    def _pass_call(self, q, kind, W):
+        """The start of a call of the driver's ``kind`` ("fused" or "rank1") pass over the
+        2-row weight ``W`` with activation ``q``: its pointer arguments (open parenthesis;
+        the caller adds the rest)."""
+        parts = self.act_parts[q]
+        if len(parts) == 1:
+            n = parts[0].numel()
+            g = f"gprev[{q}]" + (f", gcur[{q}]" if kind == "fused" else "")
+            return f"symmotor_{kind}_2({W}, {g}, {n}"
+        ma, mb = parts[0].numel(), parts[1].numel()
+        g = f"gprev[{q}], gprev[{q}] + {ma}" + (
+            f", gcur[{q}], gcur[{q}] + {ma}" if kind == "fused" else "")
+        return f"symmotor_{kind}_kron2_{mb}({W}, {g}, {ma}"
+
+    def _deferred_slots(self):
+        """``[(output index, position in weights)]`` of the deferred updates."""
+        pos = {k: j for j, (_, k) in enumerate(self.weights)}
+        return [(k, pos[k]) for k in self.deferred]
 
     def _compile(self, flags, verbose):
         if not jit_available():
@@ -955,19 +1296,19 @@ class InplaceKernel:
         base = self.step.name()
         driver = self._driver(base)
         fast = self.mode == "fast"
+        fns = [self.pre, self.post] + ([self.pre_a] if self.pre_a is not None else [])
         so, self.cache_key = _generated_library(
-            f"{base}_kernel{'_fast' if fast else ''}", [self.pre, self.post],
-            self.pre.serialize().encode() + self.post.serialize().encode() + driver.encode()
+            f"{base}_kernel{'_fast' if fast else ''}", fns,
+            b"".join(f.serialize().encode() for f in fns) + driver.encode()
             + " ".join(flags).encode() + ca.__version__.encode() + HELPERS_VERSION.encode()
             + (b" mode=fast" if fast else b""),
             lambda text: ("#include <stdlib.h>\n" + tuned_helpers(text, fast=fast) + "\n"
                           + driver), flags, f"{base} kernel", verbose)
         lib = ctypes.CDLL(str(so))
         fn = getattr(lib, f"{base}_run")
-        P = ctypes.POINTER(ctypes.c_double)
+        V = ctypes.c_void_p  # pointers passed as addresses (numpy's .ctypes.data)
         fn.argtypes = [ctypes.c_longlong, ctypes.c_double, ctypes.c_double,
-                       ctypes.POINTER(P), ctypes.POINTER(P), P,
-                       ctypes.POINTER(ctypes.c_longlong)]
+                       ctypes.POINTER(V), ctypes.POINTER(V), V, V]
         fn.restype = ctypes.c_int
         self._run = fn
         return lib
@@ -1009,16 +1350,15 @@ class InplaceKernel:
             raise ValueError(f"{self.step.name()} kernel takes {len(self.args)} inputs, "
                              f"got {len(args)}")
         bufs = {i: self._buffer(i, v) for i, v in zip(self.args, args)}
-        P = ctypes.POINTER(ctypes.c_double)
 
         def ptr(a):
-            return a.ctypes.data_as(P) if a.size else None
-        x = (P * max(len(self.state), 1))(*[ptr(bufs[i]) for i, _ in self.state])
-        p = (P * max(len(self.consts), 1))(*[ptr(bufs[i]) for i in self.consts])
+            return a.ctypes.data if a.size else None
+        V = ctypes.c_void_p
+        x = (V * max(len(self.state), 1))(*[ptr(bufs[i]) for i, _ in self.state])
+        p = (V * max(len(self.consts), 1))(*[ptr(bufs[i]) for i in self.consts])
         rec = np.zeros((n_steps, self.n_rec))
         applied = np.zeros(max(len(self.weights), 1), dtype=np.int64)
-        flag = self._run(n_steps, float(t0), self.h, x, p, ptr(rec),
-                         applied.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)))
+        flag = self._run(n_steps, float(t0), self.h, x, p, ptr(rec), applied.ctypes.data)
         if flag:
             raise RuntimeError(f"{self.step.name()} kernel failed (code {flag})")
         self.applied = applied[:len(self.weights)]
