@@ -182,3 +182,8 @@ def test_bench_quick_json_prints_only_json():
     assert set(res["distal"]) >= {"eval_s", "grad_s", "grad_over_eval", "naive_jacobian_s"}
     assert isinstance(res["machine"], dict) and res["machine"]["cores"] >= 1
     assert res["growth"] and res["controller"]["modules"] == 2
+    fast, batch = res["controller"]["fast"], res["controller"]["batch"]
+    assert set(fast) >= {"us_per_step", "realtime_factor", "speedup_vs_reference",
+                         "max_rel_diff", "fraction_of_bound"}
+    assert set(batch) >= {"size", "us_per_controller_step", "throughput_vs_fast"}
+    assert batch["identical"] and batch["size"] >= 2 and batch["throughput_vs_fast"] > 0

@@ -219,3 +219,88 @@ def test_fast_helpers_differ_from_the_reference_ones_only_in_the_product():
     fast_flags = codegen.kernel_flags("fast")
     assert fast_flags[:len(codegen.FAST_FLAGS)] == codegen.FAST_FLAGS
     assert "-ffinite-math-only" not in fast_flags and "-ffast-math" not in fast_flags
+
+
+def _deferrable_step(nb):
+    """A 2-row weight W with activation kron(a, b) of the state (a of 5 rows, b of
+    ``nb``): the product W g feeds the state, the update W + rate c g^T is not read after
+    it (the fast kernel defers it)."""
+    import casadi as ca
+    import numpy as np
+    s, W, t = ca.MX.sym("s", 2), ca.MX.sym("W", 2, 5 * nb), ca.MX.sym("t")
+    x = ca.MX.sym("x", 2)
+    a = ca.exp(-(s[0] - ca.DM(np.linspace(0, 1, 5))) ** 2)
+    b = ca.exp(-(s[1] - ca.DM(np.linspace(0, 1.2, nb))) ** 2)
+    g = ca.kron(a, b)
+    y = ca.mtimes(W, g)
+    c = ca.if_else(ca.norm_2(x - y) > 0.05, x - y, 0)  # a boundary layer: c = 0 inside it
+    W2 = W + 0.3 * ca.mtimes(c, g.T)
+    s2 = s + 0.05 * ca.vertcat(ca.sin(t) + y[0], y[1] - s[1])
+    return ca.Function("defer", [s, W, t, x], [s2, W2, y], ["s", "W", "t", "x"],
+                       ["s_next", "W_next", "y"])
+
+
+@pytest.mark.parametrize("n_steps, nb", [(1, 4), (2, 4), (37, 4), (37, 3), (37, 5),
+                                         (37, 8)])
+def test_fast_kernel_defers_updates_into_the_next_product(n_steps, nb):
+    import numpy as np
+    from symmotor.util import codegen
+    step = _deferrable_step(nb)
+    fast = codegen.InplaceKernel(step, 0.1, n_steps, mode="fast")
+    ref = codegen.InplaceKernel(step, 0.1, n_steps, mode="reference")
+    assert list(fast.deferred) == [1] and not ref.deferred
+    assert [e.numel() for e in fast.act_parts[0]] == [5, nb]  # passed as its factors
+    rng = np.random.default_rng(4)
+    s0, W0 = rng.uniform(0, 1, 2), rng.standard_normal((2, 5 * nb))
+    for W, x in ((np.zeros((2, 5 * nb)), np.zeros(2)), (W0, np.array([1e3, 1e3])),
+                 (W0, np.array([0.3, -0.2]))):  # c = 0 throughout, never 0, either
+        a, b = ref(s0, W, x), fast(s0, W, x)
+        np.testing.assert_array_equal(fast.applied, ref.applied)
+        for u, v in zip(a, b):
+            np.testing.assert_allclose(v, u, rtol=1e-12, atol=1e-12)
+    assert fast.applied[0] > 0
+    interp = [s0, W0]  # the step called n_steps times (CasADi's own evaluation)
+    for k in range(n_steps):
+        o = step(interp[0], interp[1], 0.1 * k, x)
+        interp = [np.asarray(o[0]).ravel(), np.asarray(o[1])]
+    np.testing.assert_allclose(b[1], interp[1], rtol=1e-12, atol=1e-9)
+
+
+def test_identical_modules_stay_identical_in_the_fast_kernel():
+    """The driver's loops are one function per kind, so two equal modules see the same
+    arithmetic (with reassociation allowed, two inlined copies could round differently)."""
+    import numpy as np
+    from reference_controllers import START, make
+    from symmotor.model.trajectory import targets
+    ctrl = make(lam=(0.5, 0.5))
+    for m in ctrl.modules[1:]:
+        m.fd.W, m.id.W = ctrl.modules[0].fd.W.copy(), ctrl.modules[0].id.W.copy()
+    for g in targets()[:3]:
+        ctrl.run_move(START, g, field={"b_c": 40.0}, jit="fast")
+    a, b = ctrl.modules
+    np.testing.assert_array_equal(a.fd.W, b.fd.W)
+    np.testing.assert_array_equal(a.id.W, b.id.W)
+    assert ctrl.lam[0] == ctrl.lam[1] and ctrl.sig2[0] == ctrl.sig2[1]
+    assert ctrl.move_function(jit="fast").deferred  # the deferred path was exercised
+
+
+@pytest.mark.parametrize("jit", ["kernel", "fast"])
+def test_run_moves_equals_one_run_move_per_state(jit):
+    import numpy as np
+    from reference_controllers import START, make
+    from symmotor.model.trajectory import targets
+    ctrl = make()
+    init, goals = ctrl.state, targets()[:3]
+    fields = [{"b_c": v} for v in (0.0, 20.0, 40.0)]
+    states, runs = ctrl.run_moves([init] * 3, [START] * 3, goals, fields, jit=jit)
+    for st, run, g, fld in zip(states, runs, goals, fields):
+        ctrl.state = init
+        r = ctrl.run_move(START, g, field=fld, jit=jit)
+        for key in r:
+            np.testing.assert_array_equal(run[key], r[key])
+        for u, v in zip(st.W + st.V, ctrl.state.W + ctrl.state.V):
+            np.testing.assert_array_equal(u, v)
+        np.testing.assert_array_equal(st.lam, ctrl.lam)
+    ctrl.state = init
+    with pytest.raises(ValueError, match="one length"):
+        ctrl.run_moves([init] * 2, [START] * 3, goals)

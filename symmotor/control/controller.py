@@ -625,38 +625,117 @@ class Controller:
         range raises ``FloatingPointError`` naming the quantity, the step and the
         parameters that set it (nothing of the move is kept).
         """
-        if "arm" not in self._fns:  # building Arm's Functions costs ~5 ms: once
-            self._fns["arm"] = Arm(self.arm_params)
-            self._fns["ik"] = functools.lru_cache(maxsize=1024)(
-                lambda x, y: tuple(self._fns["arm"].ik(np.array([x, y]))))
-        arm = self._fns["arm"]
-        arm.check_reach(np.vstack([start, goal]))
-        s0 = np.array(self._fns["ik"](*map(float, np.ravel(start))) + (0.0, 0.0))
-        Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
         f = self.move_function(jit=self.kernel_jit() if jit is None else jit)
-        args = [s0, *[m.id.W for m in self.modules], *[m.fd.W for m in self.modules],
-                self.lam, self.sig2, self.z, np.concatenate([np.ravel(start), np.ravel(goal)]), Wk,
-                self.hyper(field, learn, gate, cue)]
-        out = f(*args)
-        out = [np.asarray(o, dtype=float) for o in out]
-        diag = out[-1]
-        if not all(o.max() <= _RANGE and o.min() >= -_RANGE for o in out if o.size):  # NaN
-            # compares False
-            raise FloatingPointError(self._divergence(goal, args, out))
+        args = self._move_args([m.id.W for m in self.modules], [m.fd.W for m in self.modules],
+                               self.lam, self.sig2, self.z, start, goal, field, learn, gate,
+                               cue)
+        out = self._move_outputs(f(*args), goal, args)
         n = self.n  # outputs: s, W_1..W_n, V_1..V_n, lam, sig2, z, diag
         if learn:
             for i, m in enumerate(self.modules):
                 m.id.W, m.fd.W = out[1 + i], out[1 + n + i]
         if learn or gate:
             self.lam, self.sig2, self.z = (o.ravel() for o in out[1 + 2 * n:4 + 2 * n])
-        d = diag.T
-        r = {name: d[:, rows] for name, rows in DIAG.items()}
-        u_id, u_fd = np.hstack([r["x"], r["xdot"], r["xd"]]), np.hstack([r["x"], r["xdot"], r["u"]])
+        r = self._move_record(out[-1])
         for m in self.modules:   # inputs outside a network's domain: counted, not clipped
-            m.id.stats.record(m.id.grid, u_id)
-            m.fd.stats.record(m.fd.grid, u_fd)
+            m.id.stats.record(m.id.grid, r["u_id"])
+            m.fd.stats.record(m.fd.grid, r["u_fd"])
         if self.ik is not None:
             self.ik.stats.record(self.ik.grid, np.vstack([r["x"], r["xd"]]))
+        del r["u_id"], r["u_fd"]
+        return r
+
+    def run_moves(self, states, starts, goals, fields=None, learn=True, gate=None,
+                  cue=0.0, jit=None):
+        """One reach for each of several independent controller states, in one call of the
+        compiled kernel (:meth:`InplaceKernel.batch
+        <symmotor.util.codegen.InplaceKernel.batch>`): the batched form for sweeps over
+        seeds, targets or field values.
+
+        Each reach is the one :meth:`run_move` would simulate from that state (the same
+        numbers). The controller's own state is left as it is, and inputs outside a
+        network's domain are not counted in its ``stats``.
+
+        Parameters
+        ----------
+        states : sequence of ControllerState
+            One state per reach.
+        starts, goals : sequence of array-like
+            Hand start and goal of each reach (2,).
+        fields : sequence of dict, optional
+            Field parameter values of each reach (the field's defaults when omitted).
+        learn, gate, cue
+            As in :meth:`run_move`, for every reach.
+        jit : {"fast", "kernel"}, optional
+            The kernel's mode (default :meth:`kernel_jit`).
+
+        Returns
+        -------
+        new_states : list of ControllerState
+            The states after each reach.
+        runs : list of dict
+            The per-step records of each reach, as :meth:`run_move` returns them.
+
+        Raises
+        ------
+        ValueError
+            When the sequences differ in length, or without a C compiler (the kernel is
+            needed).
+        FloatingPointError
+            When a reach leaves the finite range (naming it, as :meth:`run_move` does).
+        """
+        fields = [None] * len(states) if fields is None else list(fields)
+        if not len(states) == len(starts) == len(goals) == len(fields):
+            raise ValueError(f"states, starts, goals and fields must have one length, got "
+                             f"{len(states)}, {len(starts)}, {len(goals)}, {len(fields)}")
+        f = self.move_function(jit=self.kernel_jit() if jit is None else jit)
+        if not hasattr(f, "batch"):
+            raise ValueError("run_moves needs the compiled kernel (a C compiler; "
+                             "SYMMOTOR_NO_JIT unset)")
+        args = [self._move_args(st.W, st.V, st.lam, st.sig2, st.z, a, b, fld, learn, gate,
+                                cue) for st, a, b, fld in zip(states, starts, goals, fields)]
+        outs = f.batch(args)
+        n, new_states, runs = self.n, [], []
+        for st, a, goal, out in zip(states, args, goals, outs):
+            out = self._move_outputs(out, goal, a)
+            W = tuple(out[1 + i] for i in range(n)) if learn else st.W
+            V = tuple(out[1 + n + i] for i in range(n)) if learn else st.V
+            lam, sig2, z = ((o.ravel() for o in out[1 + 2 * n:4 + 2 * n]) if learn or gate
+                            else (st.lam, st.sig2, st.z))
+            new_states.append(ControllerState(W=W, V=V, lam=lam, sig2=sig2, z=z))
+            r = self._move_record(out[-1])
+            del r["u_id"], r["u_fd"]
+            runs.append(r)
+        return new_states, runs
+
+    def _move_args(self, W, V, lam, sig2, z, start, goal, field, learn, gate, cue):
+        """Inputs of the move Function for a reach from ``start`` to ``goal`` (checked
+        for reach) with weights ``W``, ``V`` and ``lam``, ``sig2``, ``z``."""
+        if "arm" not in self._fns:  # building Arm's Functions costs ~5 ms: once
+            self._fns["arm"] = Arm(self.arm_params)
+            self._fns["ik"] = functools.lru_cache(maxsize=1024)(
+                lambda x, y: tuple(self._fns["arm"].ik(np.array([x, y]))))
+        self._fns["arm"].check_reach(np.vstack([start, goal]))
+        s0 = np.array(self._fns["ik"](*map(float, np.ravel(start))) + (0.0, 0.0))
+        Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
+        ends = np.concatenate([np.ravel(start), np.ravel(goal)])
+        return [s0, *W, *V, lam, sig2, z, ends, Wk, self.hyper(field, learn, gate, cue)]
+
+    def _move_outputs(self, out, goal, args):
+        """The move Function's outputs as float arrays; ``FloatingPointError`` when one
+        leaves the finite range (NaN fails both comparisons)."""
+        out = [np.asarray(o, dtype=float) for o in out]
+        if not all(o.max() <= _RANGE and o.min() >= -_RANGE for o in out if o.size):
+            raise FloatingPointError(self._divergence(goal, args, out))
+        return out
+
+    def _move_record(self, diag):
+        """The per-step records of a move from its ``diag`` output, with the inverse and
+        forward nets' inputs (``u_id``, ``u_fd``) for the domain counts."""
+        d = diag.T
+        r = {name: d[:, rows] for name, rows in DIAG.items()}
+        r["u_id"] = np.hstack([r["x"], r["xdot"], r["xd"]])
+        r["u_fd"] = np.hstack([r["x"], r["xdot"], r["u"]])
         r["t"] = np.arange(self.move.n_steps) * self.move.dt
         r["lam"] = d[:, N_DIAG:]
         return r

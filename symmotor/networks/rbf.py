@@ -145,11 +145,17 @@ class Grid:
             Slack as a fraction of each input's range, so that a point on an edge up to
             rounding (a target on the boundary of D_id) counts as inside.
         """
-        u = np.atleast_2d(u)
-        lo, hi = np.array(self.lower), np.array(self.upper)
-        slack = rtol * (hi - lo)
-        bad = (u < lo - slack) | (u > hi + slack)
+        lo, hi = self._box(rtol)
+        bad = (np.atleast_2d(u) < lo) | (np.atleast_2d(u) > hi)
         return reduce(np.logical_or, bad.T)  # faster than any(axis=1) over short rows
+
+    def _box(self, rtol):
+        """``(lower - slack, upper + slack)`` as arrays, kept per ``rtol``."""
+        boxes = self.__dict__.setdefault("_boxes", {})  # a cache, not a field
+        if rtol not in boxes:
+            lo, hi = np.array(self.lower), np.array(self.upper)
+            boxes[rtol] = (lo - rtol * (hi - lo), hi + rtol * (hi - lo))
+        return boxes[rtol]
 
     def to_dict(self):
         """JSON-safe description (the constructor's keywords)."""

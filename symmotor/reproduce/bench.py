@@ -519,10 +519,11 @@ def bench_controller(fd_nodes=4, id_nodes=3, moves=8, repeats=5, numpy_repeats=3
     else:
         out["fast"] = None
         out["fast_reason"] = "no C compiler: the kernels are not available"
-    out["batch"] = None
-    out["batch_reason"] = ("not built: the kernel steps one controller per call (a batched "
-                           "form stepping several independent controllers is not "
-                           "implemented)")
+    if fast_jit:
+        out["batch"] = bench_batch(ctrl, start, goals, b_c, repeats=repeats)
+    else:
+        out["batch"] = None
+        out["batch_reason"] = "no C compiler: the kernels are not available"
     if other_paths:
         for name, j in (("compiled_move", True), ("interpreted_move", False)):
             ctrl.move_function(jit=j)
@@ -532,6 +533,44 @@ def bench_controller(fd_nodes=4, id_nodes=3, moves=8, repeats=5, numpy_repeats=3
             _log(f"{name}: realtime factor {sim_s / w:.1f}")
     out["details"] = details
     return out
+
+
+def bench_batch(ctrl, start, goals, b_c, repeats=5):
+    """The batched form beside single calls, in the fast kernel: ``len(goals)`` independent
+    controllers (one state each, a reach to its own goal) stepped by one
+    :meth:`~symmotor.control.controller.Controller.run_moves` call, against the same
+    reaches one controller per call (CPU time, median of ``repeats``, the two alternating).
+
+    Returns
+    -------
+    dict
+        ``size``, ``us_per_controller_step`` (batched), ``single_us_per_controller_step``,
+        ``throughput_vs_fast`` (single time over batched time) and ``identical`` (the two
+        give the same numbers, bit for bit).
+    """
+    B, init = len(goals), ctrl.state
+    kw = {"starts": [start] * B, "goals": goals, "fields": [{"b_c": b_c}] * B}
+    batched, single = [], []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        st_b, runs_b = ctrl.run_moves([init] * B, **kw, jit="fast")
+        batched.append(time.process_time() - c0)
+        c0 = time.process_time()
+        one = [ctrl.run_moves([init], [start], [g], [{"b_c": b_c}], jit="fast")
+               for g in goals]
+        single.append(time.process_time() - c0)
+    same = all(np.array_equal(a["x"], r[1][0]["x"]) and all(
+        np.array_equal(p, q) for p, q in zip(s.V + s.W, r[0][0].V + r[0][0].W))
+        for a, s, r in zip(runs_b, st_b, one))
+    steps = B * ctrl.move.n_steps
+    t_b, t_1 = float(np.median(batched)), float(np.median(single))
+    _log(f"batch of {B}: {1e6 * t_b / steps:.1f} us per controller step, "
+         f"x{t_1 / t_b:.2f} the same reaches one per call")
+    return {"size": B, "us_per_controller_step": 1e6 * t_b / steps,
+            "single_us_per_controller_step": 1e6 * t_1 / steps,
+            "throughput_vs_fast": t_1 / t_b, "identical": bool(same),
+            "cpu_s_runs": batched, "single_cpu_s_runs": single,
+            "path": "Controller.run_moves (fast kernel, InplaceKernel.batch)"}
 
 
 def _fast_figures(fast, runs, final, f_runs, f_final, f_walls, f_cpus, walls, cpus,
@@ -793,6 +832,9 @@ def summary(res):
                 f"x{f['speedup_vs_numpy']:.0f} numpy (CPU time), {f['fraction_of_bound']:.2f} "
                 f"of this machine's bound, max relative weight difference "
                 f"{f['max_rel_diff']:.1e}"] if (f := c.get("fast")) else []),
+             *([f"batch of {b['size']}: {b['us_per_controller_step']:.1f} us per controller "
+                f"step, x{b['throughput_vs_fast']:.2f} the same reaches one per call"]
+               if (b := c.get("batch")) else []),
              f"distal: eval {1e6 * d['eval_s']:.1f} us, gradient {1e6 * d['grad_s']:.1f} us "
              f"(x{d['grad_over_eval']:.2f}), explicit Jacobian "
              f"{1e3 * d['naive_jacobian_s']:.2f} ms",

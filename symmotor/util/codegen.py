@@ -694,6 +694,15 @@ _FAST_KRON_HELPERS = r"""static __attribute__((noinline)) void symmotor_rank1_kr
   }
 }
 
+#if (2 * @M@) % SYMMOTOR_LANES == 0
+#define SYMMOTOR_VW_@M@ SYMMOTOR_LANES
+#elif (2 * @M@) % 4 == 0
+#define SYMMOTOR_VW_@M@ 4
+#else
+#define SYMMOTOR_VW_@M@ 2
+#endif
+typedef double symmotor_v@M@ __attribute__((vector_size(8 * SYMMOTOR_VW_@M@)));
+
 static __attribute__((noinline)) void symmotor_fused_kron2_@M@(
     casadi_real* __restrict W, const casadi_real* __restrict ap,
     const casadi_real* __restrict bp, const casadi_real* __restrict ac,
@@ -701,48 +710,37 @@ static __attribute__((noinline)) void symmotor_fused_kron2_@M@(
     casadi_real rc1, casadi_real* __restrict y) {
   /* y = W g(ac, bc) after W += (rc0, rc1)^T g(ap, bp)^T when pend: per a_p, its T
      numbers of W as NV vectors, four a_p at a time into four sets of accumulators */
-  enum { T = 2 * @M@, L = SYMMOTOR_LANES, NV = T % L ? 0 : T / L };
+  enum { T = 2 * @M@, L = SYMMOTOR_VW_@M@, NV = T / L };
   casadi_real rcb[T], sum[T], y0 = 0, y1 = 0;
   casadi_int p, t, v;
+  symmotor_v@M@ r[NV], s[4][NV], u;
   for (t = 0; t < T; ++t) rcb[t] = (t % 2 ? rc1 : rc0) * bp[t / 2];
-  if (NV) {
-    symmotor_vd r[NV ? NV : 1], s[4][NV ? NV : 1], u;
-    for (v = 0; v < NV; ++v) {
-      SYMMOTOR_LD(r[v], rcb + v * L);
-      s[0][v] = s[1][v] = s[2][v] = s[3][v] = (symmotor_vd) {0};
-    }
-    for (p = 0; p < (na & ~(casadi_int) 3); p += 4) {
-      for (t = 0; t < 4; ++t) {
-        casadi_real* w = W + T * (p + t);
-        const casadi_real a1 = ap[p + t], a2 = ac[p + t];
-        for (v = 0; v < NV; ++v) {
-          SYMMOTOR_LD(u, w + v * L);
-          if (pend) { u += a1 * r[v]; memcpy(w + v * L, &u, sizeof(u)); }
-          s[t][v] += a2 * u;
-        }
-      }
-    }
-    for (; p < na; ++p) {
-      casadi_real* w = W + T * p;
+  for (v = 0; v < NV; ++v) {
+    SYMMOTOR_LD(r[v], rcb + v * L);
+    s[0][v] = s[1][v] = s[2][v] = s[3][v] = (symmotor_v@M@) {0};
+  }
+  for (p = 0; p < (na & ~(casadi_int) 3); p += 4) {
+    for (t = 0; t < 4; ++t) {
+      casadi_real* w = W + T * (p + t);
+      const casadi_real a1 = ap[p + t], a2 = ac[p + t];
       for (v = 0; v < NV; ++v) {
         SYMMOTOR_LD(u, w + v * L);
-        if (pend) { u += ap[p] * r[v]; memcpy(w + v * L, &u, sizeof(u)); }
-        s[0][v] += ac[p] * u;
+        if (pend) { u += a1 * r[v]; memcpy(w + v * L, &u, sizeof(u)); }
+        s[t][v] += a2 * u;
       }
     }
+  }
+  for (; p < na; ++p) {
+    casadi_real* w = W + T * p;
     for (v = 0; v < NV; ++v) {
-      u = (s[0][v] + s[1][v]) + (s[2][v] + s[3][v]);
-      memcpy(sum + v * L, &u, sizeof(u));
+      SYMMOTOR_LD(u, w + v * L);
+      if (pend) { u += ap[p] * r[v]; memcpy(w + v * L, &u, sizeof(u)); }
+      s[0][v] += ac[p] * u;
     }
-  } else {
-    for (t = 0; t < T; ++t) sum[t] = 0;
-    for (p = 0; p < na; ++p) {
-      casadi_real* w = W + T * p;
-      for (t = 0; t < T; ++t) {
-        if (pend) w[t] += ap[p] * rcb[t];
-        sum[t] += ac[p] * w[t];
-      }
-    }
+  }
+  for (v = 0; v < NV; ++v) {
+    u = (s[0][v] + s[1][v]) + (s[2][v] + s[3][v]);
+    memcpy(sum + v * L, &u, sizeof(u));
   }
   for (t = 0; t < T; t += 2) {
     y0 += bc[t / 2] * sum[t];
@@ -1268,6 +1266,14 @@ class InplaceKernel:
         a("  free(arg); free(res); free(iw); free(w); free(tmp);")
         a("  return flag;")
         a("}")
+        a(f"CASADI_SYMBOL_EXPORT void {name}_run_batch(casadi_int B, casadi_int nx, "
+          "casadi_int np, casadi_int n_steps, casadi_real t0, casadi_real h, casadi_real** x, "
+          "const casadi_real** p, casadi_real** rec, casadi_int* applied, int* flags) {")
+        a("  casadi_int b;  /* independent chains, one after the other */")
+        a("  for (b = 0; b < B; ++b)")
+        a(f"    flags[b] = {name}_run(n_steps, t0, h, x + b * nx, p + b * np, rec[b], "
+          f"applied + b * {max(len(self.weights), 1)});")
+        a("}")
         self.n_rec = n_rec
         return "\n".join(lines) + "\n"
 
@@ -1311,6 +1317,11 @@ class InplaceKernel:
                        ctypes.POINTER(V), ctypes.POINTER(V), V, V]
         fn.restype = ctypes.c_int
         self._run = fn
+        fb = getattr(lib, f"{base}_run_batch")
+        fb.argtypes = [ctypes.c_longlong] * 4 + [ctypes.c_double] * 2 + [
+            ctypes.POINTER(V), ctypes.POINTER(V), ctypes.POINTER(V), V, V]
+        fb.restype = None
+        self._run_batch = fb
         return lib
 
     # -- numeric ----------------------------------------------------------------------
@@ -1332,6 +1343,32 @@ class InplaceKernel:
             return b.T
         return np.array(a, dtype=float, order="F", copy=True)
 
+    def _prepare(self, args, n_steps):
+        """Buffers of one call: copies of the inputs (the kernel updates its state in
+        place), their addresses in the driver's order, the record and counter arrays."""
+        if len(args) != len(self.args):
+            raise ValueError(f"{self.step.name()} kernel takes {len(self.args)} inputs, "
+                             f"got {len(args)}")
+        bufs = {i: self._buffer(i, v) for i, v in zip(self.args, args)}
+
+        def ptr(a):
+            return a.ctypes.data if a.size else None
+        x = [ptr(bufs[i]) for i, _ in self.state] or [None]
+        p = [ptr(bufs[i]) for i in self.consts] or [None]
+        rec = np.zeros((n_steps, self.n_rec))
+        applied = np.zeros(max(len(self.weights), 1), dtype=np.int64)
+        return bufs, x, p, rec, applied
+
+    def _outputs(self, bufs, rec):
+        out, r = [None] * self.step.n_out(), 0
+        for i, k in self.state:
+            out[k] = np.ascontiguousarray(bufs[i])
+        for k in self.records:
+            nnz = self.step.nnz_out(k)
+            out[k] = np.ascontiguousarray(rec[:, r:r + nnz].T)
+            r += nnz
+        return out
+
     def __call__(self, *args, n_steps=None, t0=0.0):
         """Run ``n_steps`` steps from time ``t0``; ``args`` are the step's inputs without
         the time, in order. Returns the step's outputs: final state, stacked records.
@@ -1346,30 +1383,53 @@ class InplaceKernel:
             Time of the first step.
         """
         n_steps = self.n_steps if n_steps is None else int(n_steps)
-        if len(args) != len(self.args):
-            raise ValueError(f"{self.step.name()} kernel takes {len(self.args)} inputs, "
-                             f"got {len(args)}")
-        bufs = {i: self._buffer(i, v) for i, v in zip(self.args, args)}
-
-        def ptr(a):
-            return a.ctypes.data if a.size else None
+        bufs, x, p, rec, applied = self._prepare(args, n_steps)
         V = ctypes.c_void_p
-        x = (V * max(len(self.state), 1))(*[ptr(bufs[i]) for i, _ in self.state])
-        p = (V * max(len(self.consts), 1))(*[ptr(bufs[i]) for i in self.consts])
-        rec = np.zeros((n_steps, self.n_rec))
-        applied = np.zeros(max(len(self.weights), 1), dtype=np.int64)
-        flag = self._run(n_steps, float(t0), self.h, x, p, ptr(rec), applied.ctypes.data)
+        flag = self._run(n_steps, float(t0), self.h, (V * len(x))(*x), (V * len(p))(*p),
+                         rec.ctypes.data if rec.size else None, applied.ctypes.data)
         if flag:
             raise RuntimeError(f"{self.step.name()} kernel failed (code {flag})")
         self.applied = applied[:len(self.weights)]
-        out, r = [None] * self.step.n_out(), 0
-        for i, k in self.state:
-            out[k] = np.ascontiguousarray(bufs[i])
-        for k in self.records:
-            nnz = self.step.nnz_out(k)
-            out[k] = np.ascontiguousarray(rec[:, r:r + nnz].T)
-            r += nnz
-        return out
+        return self._outputs(bufs, rec)
+
+    def batch(self, args_list, n_steps=None, t0=0.0):
+        """Run ``n_steps`` steps of several independent step chains in one C call, one
+        chain after the other (each chain exactly as :meth:`__call__` would run it).
+
+        Parameters
+        ----------
+        args_list : sequence of sequences
+            The inputs (without the time) of each chain.
+        n_steps : int, optional
+            Number of steps (default: the constructor's).
+        t0 : float
+            Time of the first step.
+
+        Returns
+        -------
+        list
+            The outputs of each chain, as :meth:`__call__` returns them. :attr:`applied`
+            holds the updates applied per chain, shape (chains, weights).
+        """
+        n_steps = self.n_steps if n_steps is None else int(n_steps)
+        parts = [self._prepare(args, n_steps) for args in args_list]
+        B = len(parts)
+        if B == 0:
+            return []
+        V = ctypes.c_void_p
+        xs = (V * sum(len(q[1]) for q in parts))(*[a for q in parts for a in q[1]])
+        ps = (V * sum(len(q[2]) for q in parts))(*[a for q in parts for a in q[2]])
+        recs = (V * B)(*[q[3].ctypes.data if q[3].size else None for q in parts])
+        applied = np.zeros((B, len(parts[0][4])), dtype=np.int64)
+        flags = np.zeros(B, dtype=np.intc)
+        self._run_batch(B, len(parts[0][1]), len(parts[0][2]), n_steps, float(t0), self.h,
+                        xs, ps, recs, applied.ctypes.data, flags.ctypes.data)
+        bad = np.flatnonzero(flags)
+        if bad.size:
+            raise RuntimeError(f"{self.step.name()} kernel failed in chain {bad[0]} of {B} "
+                               f"(code {flags[bad[0]]})")
+        self.applied = applied[:, :len(self.weights)]
+        return [self._outputs(q[0], q[3]) for q in parts]
 
 
 def _mtimes_work(f, acc):
