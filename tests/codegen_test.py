@@ -259,6 +259,10 @@ def test_fast_kernel_defers_updates_into_the_next_product(n_steps, nb):
         for u, v in zip(a, b):
             np.testing.assert_allclose(v, u, rtol=1e-12, atol=1e-12)
     assert fast.applied[0] > 0
+    wf, wr = codegen.step_work(fast, fast.applied), codegen.step_work(ref, ref.applied)
+    assert wf["madds"] == wr["madds"]  # the same arithmetic, counted where it runs
+    frac = fast.applied[0] / n_steps  # W read once, by the product; the update writes it
+    assert wf["bytes"] == pytest.approx(wr["bytes"] - 8 * 2 * 5 * nb * frac)
     interp = [s0, W0]  # the step called n_steps times (CasADi's own evaluation)
     for k in range(n_steps):
         o = step(interp[0], interp[1], 0.1 * k, x)

@@ -108,3 +108,17 @@ def test_task3_stable_trace_and_no_cycle_proof(tmp_path):
     assert ev["trace"][-1]["lam"] != ev["trace"][0]["lam"]
     assert "cycle" not in ev["stability"]["context1"] and "cycle_verdict" not in ev
     assert (tmp_path / "figures" / "task3_stable_consolidating_trace.png").exists()
+
+
+@pytest.mark.slow
+def test_alternating_reports_the_outcome_before_and_after_the_blocks(tmp_path):
+    from symmotor.analysis.retention import OUTCOMES
+    from symmotor.reproduce import sections  # noqa: F401  (registers the sections)
+    from symmotor.reproduce.report import run_sections
+    results, _ = run_sections(["alternating"], tmp_path, quick=True,
+                              options={"strategy": "consolidating"})
+    st = results["alternating"]["strategies"]["consolidating"]
+    for when in ("before", "after"):
+        detail = st[f"outcome_detail_{when}"]
+        assert st[f"outcome_{when}"] == detail["outcome"] in OUTCOMES
+        assert len(detail["winners"]) == 2 and detail["reason"]

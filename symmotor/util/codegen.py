@@ -32,14 +32,30 @@ Two things make the generated code fast without changing a single result bit:
 The kernel has two modes. ``mode="reference"`` (the above, ``-O2 -ffp-contract=off``)
 is bit-identical to the interpreted step; its matrix-vector products are latency-bound,
 one multiply-add per add latency, because CasADi's summation order is kept.
-``mode="fast"`` is generated from the same step Function: the matrix product helper sums
-over eight vector accumulators (``__builtin_shuffle`` pairs each column of a 2 x n matrix
-with its input), the driver's 2-row rank-one updates are vector loops on ``(rate c) g^T``,
-an activation vector shared by several weight updates is copied once, and the library
-is compiled with :data:`FAST_FLAGS` (reassociation, fused multiply-adds, no errno) plus
-``-march`` of this machine when gcc accepts it (:func:`native_arch`; the portable
-baseline otherwise). Results differ from the reference in the last bits; updates with
-``c = 0`` are still skipped. The mode, flags and processor are part of the cache key.
+``mode="fast"`` is generated from the same step Function:
+
+- a 2-row weight that ``post`` does not read and ``pre`` reads only through one product
+  ``W g`` with its own update's activation (the forward nets) is updated lazily: step
+  k's update is applied in the pass over ``W`` that forms step k+1's product, so ``W`` is
+  read and written once per step (:meth:`InplaceKernel._deferrable`). ``pre`` is cut at
+  those products: ``pre_a`` computes the activations, the driver the products, ``pre`` the
+  rest, taking what ``pre_a`` computed on the way instead of computing it again;
+- such an activation ``kron(a, b)`` that nothing else reads is passed as its two factors,
+  and the pass forms ``g = a_p b_r`` where it needs it: the activation vector is never
+  written;
+- the matrix product helper sums over eight vector accumulators (``__builtin_shuffle``
+  pairs each column of a 2 x n matrix with its input), Kronecker products of vectors are
+  vector stores, the other 2-row rank-one updates are vector loops on ``(rate c) g^T``,
+  an activation vector shared by several weight updates is copied once, and ``exp`` runs
+  through glibc's vector math library when gcc links it (:func:`vector_math`);
+- each driver loop is one C function called for every weight, so that identical modules
+  stay identical (two inlined copies could be compiled with different sums);
+- the library is compiled with :data:`FAST_FLAGS` (reassociation, fused multiply-adds, no
+  errno) plus ``-march`` of this machine when gcc accepts it (:func:`native_arch`; the
+  portable baseline otherwise).
+
+Results differ from the reference in the last bits; updates with ``c = 0`` are still
+skipped. The mode, flags and processor are part of the cache key.
 """
 from __future__ import annotations
 
@@ -1045,11 +1061,11 @@ class InplaceKernel:
 
         A 2-row weight ``W`` qualifies when ``post`` does not read its new value and its only
         use in ``pre`` is one product ``W g`` with the activation of its own update
-        (``W + rate c g^T``). The driver then applies step k's update in the pass over ``W``
-        that forms step k+1's product (and once more after the last step): ``W`` is read
-        and written once per step instead of being read for the product and again for the
-        update. The values of the updated weights are the same; only the product's sums
-        run in another order.
+        (``W + rate c g^T``), an activation that reads no deferred weight. The driver then
+        applies step k's update in the pass over ``W`` that forms step k+1's product (and
+        once more after the last step): ``W`` is read and written once per step instead of
+        being read for the product and again for the update. The updates and the product
+        are the same up to rounding (another order of sums and products).
         """
         cands = {k for k, (i, _) in rank1.items() if ins[i].size1() == 2
                  and not any(ca.depends_on(e, news[k]) for e in post_exprs)}
@@ -1067,7 +1083,8 @@ class InplaceKernel:
                         seen[k] = seen.get(k, 0) + 1
                         found[k] = (e, e.dep(2))
             ok = {k for k in cands if seen.get(k) == 1 and found[k][0].dep(0).is_zero()
-                  and ca.is_equal(rank1[k][1][2], found[k][1].T, 2)}
+                  and ca.is_equal(rank1[k][1][2], found[k][1].T, 2)
+                  and not any(ca.depends_on(found[k][1], ins[rank1[j][0]]) for j in cands)}
             if ok:
                 nodes = [found[k][0] for k in ok]
                 syms = [ca.MX.sym("y", e.sparsity()) for e in nodes]
@@ -1455,7 +1472,8 @@ def step_work(kernel, applied=None):
     its matrix (8 bytes a number); every rank-one update ``W += rate c g^T`` contributes
     ``m n`` multiply-adds and reads and writes ``W`` (16 ``m n`` bytes), weighted by the
     fraction of steps at which it was applied (``applied / n_steps``; all when ``applied``
-    is None).
+    is None). A deferred update (fast mode) and its product share one pass over ``W``: the
+    product reads it, the update only adds the writes.
 
     Parameters
     ----------
@@ -1472,14 +1490,19 @@ def step_work(kernel, applied=None):
         ``update_madds``, ``update_bytes``).
     """
     acc = {"mtimes_madds": 0, "mtimes_matrix_bytes": 0}
-    for f in (kernel.pre, kernel.post):
+    for f in (kernel.pre, kernel.post) + ((kernel.pre_a,) if kernel.pre_a else ()):
         _mtimes_work(f, acc)
     upd_madds = upd_bytes = 0.0
     for j, (_, k) in enumerate(kernel.weights):
         mn = kernel.step.numel_out(k)
         frac = 1.0 if applied is None else float(applied[j]) / kernel.n_steps
         upd_madds += frac * mn
-        upd_bytes += frac * 16 * mn
+        if k in kernel.deferred:  # the driver's pass: the product reads W, the update
+            acc["mtimes_madds"] += mn  # writes it back
+            acc["mtimes_matrix_bytes"] += 8 * mn
+            upd_bytes += frac * 8 * mn
+        else:
+            upd_bytes += frac * 16 * mn
     acc.update(update_madds=upd_madds, update_bytes=upd_bytes,
                madds=acc["mtimes_madds"] + upd_madds,
                bytes=acc["mtimes_matrix_bytes"] + upd_bytes)

@@ -94,6 +94,30 @@ def _cycle_proof(ctx, ctrl, b_c, lam):
             "arnoldi_note": sp.arnoldi_note, "products": sp.products}
 
 
+def _winner(ctrl, b_c, cue):
+    """Mean lambda per module in the context of field ``b_c`` and cue ``cue`` (learning
+    frozen, gating on), the winning module (1-based) and the RMS error [mm] with it alone."""
+    v = validate(ctrl, field={"b_c": b_c}, gate=True, cue=cue)
+    win = int(np.argmax(v["lambda_mean"]))
+    return (v["lambda_mean"], win + 1,
+            validate(ctrl, field={"b_c": b_c}, only=win)["rms_mm"]["total"])
+
+
+def _outcome(ctrl, references):
+    """:func:`classify_outcome` of ``ctrl`` in the two contexts, against the single-module
+    errors ``references`` (no stability: for the alternating blocks)."""
+    won = [_winner(ctrl, b_c, cue) for _, b_c, cue in CONTEXTS]
+    return classify_outcome(won[0][0], won[1][0], errors=[w[2] for w in won],
+                            references=references)
+
+
+def _references(ctx):
+    """The seed's single-module errors [mm]: task 1's module in the null field, task 2's
+    in the curl field (the yardsticks of the outcome)."""
+    return (validate(_single(ctx, "task1")[0], field={"b_c": 0.0})["rms_mm"]["total"],
+            validate(_single(ctx, "task2")[0], field={"b_c": 40.0})["rms_mm"]["total"])
+
+
 def _evaluate(ctrl, references):
     """Mean lambda per context (learning frozen, gating on), each context's error with its
     winning module alone, the outcome (:func:`classify_outcome`, against the single-module
@@ -101,16 +125,12 @@ def _evaluate(ctrl, references):
     multiplier."""
     out = {"lambda": {}, "winner": {}, "validation_rms_mm": {}, "stability": {}}
     for key, b_c, cue in CONTEXTS:
-        field = {"b_c": b_c}
-        v = validate(ctrl, field=field, gate=True, cue=cue)
-        win = int(np.argmax(v["lambda_mean"]))
-        out["lambda"][key] = v["lambda_mean"]
-        out["winner"][key] = win + 1
-        out["validation_rms_mm"][key] = validate(ctrl, field=field,
-                                                 only=win)["rms_mm"]["total"]
+        lam, win, err = _winner(ctrl, b_c, cue)
+        out["lambda"][key], out["winner"][key], out["validation_rms_mm"][key] = lam, win, err
         # From the controller's final training state: context 2 starts where it was
         # trained, context 1 must switch.
-        out["stability"][key] = lambda_fixed_point(ctrl, field=field, cue=cue, max_cycles=12)
+        out["stability"][key] = lambda_fixed_point(ctrl, field={"b_c": b_c}, cue=cue,
+                                                   max_cycles=12)
     stab = out["stability"]
     keys = ("context1", "context2")
     out["outcome_detail"] = classify_outcome(
@@ -174,8 +194,7 @@ def task3_stable(ctx):
     unknown = [n for n in names if n not in gating.STRATEGIES]
     if unknown:
         raise ValueError(f"unknown strategy {unknown}; known: {sorted(gating.STRATEGIES)}")
-    t1 = validate(_single(ctx, "task1")[0], field={"b_c": 0.0})["rms_mm"]["total"]
-    t2 = validate(_single(ctx, "task2")[0], field={"b_c": 40.0})["rms_mm"]["total"]
+    t1, t2 = _references(ctx)
     comparison = {}
 
     def run(name):  # one strategy: training, evaluation, cycle proof (no figures)
@@ -277,8 +296,10 @@ def alternating(ctx):
     names = [chosen] if chosen else [STRATEGIES[0], "softmax"]
     block_moves = 16 if ctx.quick else 48
     out = {"blocks": [b[0] for b in BLOCKS], "block_moves": block_moves, "strategies": {}}
+    refs = _references(ctx)
     for name in names:
         ctrl = train_task3(ctx, name)[0]
+        outcome_before = _outcome(ctrl, refs)
         retention = lambda: {  # noqa: E731
             "module1_context1": validate(ctrl, field={"b_c": 0.0}, only=0)["rms_mm"]["total"],
             "module2_context2": validate(ctrl, field={"b_c": 40.0}, only=1)["rms_mm"]["total"]}
@@ -292,9 +313,14 @@ def alternating(ctx):
             first.append(1e3 * hist["recorded"][0][1])
             last.append(1e3 * hist["recorded"][-1][1])
         after = retention()
+        outcome_after = _outcome(ctrl, refs)
         out["strategies"][name] = {"first_set_rms_mm": first, "last_set_rms_mm": last,
                                    "lambda_history": lam_t, "validation_before": before,
-                                   "validation_after": after}
+                                   "validation_after": after,
+                                   "outcome_before": outcome_before["outcome"],
+                                   "outcome_after": outcome_after["outcome"],
+                                   "outcome_detail_before": outcome_before,
+                                   "outcome_detail_after": outcome_after}
         fig, ax = plt.subplots(figsize=(7, 3))
         h = np.asarray(lam_t)
         ax.plot(np.arange(1, len(h) + 1) * 8, h[:, 0], label="lambda_1 (module 1)")
@@ -315,7 +341,12 @@ def alternating(ctx):
         for key in before:
             ctx.row(f"alternating [{name}] {key} before / after [mm]", "-",
                     f"{before[key]:.3g} / {after[key]:.3g}")
+        ctx.row(f"alternating [{name}] outcome before / after the blocks", "retained",
+                f"{outcome_before['outcome']} / {outcome_after['outcome']}: "
+                f"{outcome_after['reason']}")
     ctx.note("Savings: the first set of each re-exposure against the first exposure; "
-             "retention: each module alone in its own context before and after all blocks.")
+             "retention: each module alone in its own context before and after all blocks; "
+             "outcome: which module wins each context and its error against the seed's "
+             "single-module tasks, as in task3_stable, before and after the blocks.")
     out["wall_s"] = time.time() - t0
     return out
