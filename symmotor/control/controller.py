@@ -625,10 +625,10 @@ class Controller:
         range raises ``FloatingPointError`` naming the quantity, the step and the
         parameters that set it (nothing of the move is kept).
         """
-        f = self.move_function(jit=self.kernel_jit() if jit is None else jit)
         args = self._move_args([m.id.W for m in self.modules], [m.fd.W for m in self.modules],
                                self.lam, self.sig2, self.z, start, goal, field, learn, gate,
                                cue)
+        f = self.move_function(jit=self.kernel_jit() if jit is None else jit)
         out = self._move_outputs(f(*args), goal, args)
         n = self.n  # outputs: s, W_1..W_n, V_1..V_n, lam, sig2, z, diag
         if learn:
@@ -637,12 +637,13 @@ class Controller:
         if learn or gate:
             self.lam, self.sig2, self.z = (o.ravel() for o in out[1 + 2 * n:4 + 2 * n])
         r = self._move_record(out[-1])
+        u_id = np.hstack([r["x"], r["xdot"], r["xd"]])
+        u_fd = np.hstack([r["x"], r["xdot"], r["u"]])
         for m in self.modules:   # inputs outside a network's domain: counted, not clipped
-            m.id.stats.record(m.id.grid, r["u_id"])
-            m.fd.stats.record(m.fd.grid, r["u_fd"])
+            m.id.stats.record(m.id.grid, u_id)
+            m.fd.stats.record(m.fd.grid, u_fd)
         if self.ik is not None:
             self.ik.stats.record(self.ik.grid, np.vstack([r["x"], r["xd"]]))
-        del r["u_id"], r["u_fd"]
         return r
 
     def run_moves(self, states, starts, goals, fields=None, learn=True, gate=None,
@@ -688,12 +689,12 @@ class Controller:
         if not len(states) == len(starts) == len(goals) == len(fields):
             raise ValueError(f"states, starts, goals and fields must have one length, got "
                              f"{len(states)}, {len(starts)}, {len(goals)}, {len(fields)}")
+        args = [self._move_args(st.W, st.V, st.lam, st.sig2, st.z, a, b, fld, learn, gate,
+                                cue) for st, a, b, fld in zip(states, starts, goals, fields)]
         f = self.move_function(jit=self.kernel_jit() if jit is None else jit)
         if not hasattr(f, "batch"):
             raise ValueError("run_moves needs the compiled kernel (a C compiler; "
                              "SYMMOTOR_NO_JIT unset)")
-        args = [self._move_args(st.W, st.V, st.lam, st.sig2, st.z, a, b, fld, learn, gate,
-                                cue) for st, a, b, fld in zip(states, starts, goals, fields)]
         outs = f.batch(args)
         n, new_states, runs = self.n, [], []
         for st, a, goal, out in zip(states, args, goals, outs):
@@ -703,9 +704,7 @@ class Controller:
             lam, sig2, z = ((o.ravel() for o in out[1 + 2 * n:4 + 2 * n]) if learn or gate
                             else (st.lam, st.sig2, st.z))
             new_states.append(ControllerState(W=W, V=V, lam=lam, sig2=sig2, z=z))
-            r = self._move_record(out[-1])
-            del r["u_id"], r["u_fd"]
-            runs.append(r)
+            runs.append(self._move_record(out[-1]))
         return new_states, runs
 
     def _move_args(self, W, V, lam, sig2, z, start, goal, field, learn, gate, cue):
@@ -730,12 +729,9 @@ class Controller:
         return out
 
     def _move_record(self, diag):
-        """The per-step records of a move from its ``diag`` output, with the inverse and
-        forward nets' inputs (``u_id``, ``u_fd``) for the domain counts."""
+        """The per-step records of a move from its ``diag`` output."""
         d = diag.T
         r = {name: d[:, rows] for name, rows in DIAG.items()}
-        r["u_id"] = np.hstack([r["x"], r["xdot"], r["xd"]])
-        r["u_fd"] = np.hstack([r["x"], r["xdot"], r["u"]])
         r["t"] = np.arange(self.move.n_steps) * self.move.dt
         r["lam"] = d[:, N_DIAG:]
         return r

@@ -498,6 +498,20 @@ _MTIMES_DENSE_FAST = r"""void casadi_mtimes_dense(const casadi_real* x, casadi_i
   }
 }"""
 
+#: The end of both Kronecker helpers: CasADi's loop for matrices, in its order.
+_KRON_GENERAL = r"""  k = 0;
+  for (j=0; j<nA; ++j) {
+    for (s=0; s<nB; ++s) {
+      for (i=0; i<mA; ++i) {
+        a_val = a[j*mA + i];
+        for (rr=0; rr<mB; ++rr) {
+          r[k++] = a_val * b[s*mB + rr];
+        }
+      }
+    }
+  }
+}"""
+
 _KRON_DENSE = r"""void casadi_kron_dense(const casadi_real* a, casadi_int mA, casadi_int nA,
                        const casadi_real* b, casadi_int mB, casadi_int nB,
                        casadi_real* r) {
@@ -520,18 +534,7 @@ _KRON_DENSE = r"""void casadi_kron_dense(const casadi_real* a, casadi_int mA, ca
     }
     return;
   }
-  k = 0;
-  for (j=0; j<nA; ++j) {
-    for (s=0; s<nB; ++s) {
-      for (i=0; i<mA; ++i) {
-        a_val = a[j*mA + i];
-        for (rr=0; rr<mB; ++rr) {
-          r[k++] = a_val * b[s*mB + rr];
-        }
-      }
-    }
-  }
-}"""
+""" + _KRON_GENERAL
 
 _KRON_DENSE_FAST = r"""void casadi_kron_dense(const casadi_real* a, casadi_int mA, casadi_int nA,
                        const casadi_real* b, casadi_int mB, casadi_int nB,
@@ -583,18 +586,7 @@ _KRON_DENSE_FAST = r"""void casadi_kron_dense(const casadi_real* a, casadi_int m
     }
     return;
   }
-  k = 0;
-  for (j=0; j<nA; ++j) {
-    for (s=0; s<nB; ++s) {
-      for (i=0; i<mA; ++i) {
-        a_val = a[j*mA + i];
-        for (rr=0; rr<mB; ++rr) {
-          r[k++] = a_val * b[s*mB + rr];
-        }
-      }
-    }
-  }
-}"""
+""" + _KRON_GENERAL
 
 _COPY = r"""void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {
   /* symmotor: memmove/memset, same values. */
