@@ -231,7 +231,7 @@ def _deferrable_step(nb):
     x = ca.MX.sym("x", 2)
     a = ca.exp(-(s[0] - ca.DM(np.linspace(0, 1, 5))) ** 2)
     b = ca.exp(-(s[1] - ca.DM(np.linspace(0, 1.2, nb))) ** 2)
-    g = ca.kron(a, b)
+    g = ca.kron(a, b) if nb > 1 else ca.exp(-(s[0] + s[1] - ca.DM(np.linspace(0, 2, 5))) ** 2)
     y = ca.mtimes(W, g)
     c = ca.if_else(ca.norm_2(x - y) > 0.05, x - y, 0)  # a boundary layer: c = 0 inside it
     W2 = W + 0.3 * ca.mtimes(c, g.T)
@@ -241,7 +241,7 @@ def _deferrable_step(nb):
 
 
 @pytest.mark.parametrize("n_steps, nb", [(1, 4), (2, 4), (37, 4), (37, 3), (37, 5),
-                                         (37, 8)])
+                                         (37, 8), (37, 1)])  # nb = 1: not a kron
 def test_fast_kernel_defers_updates_into_the_next_product(n_steps, nb):
     import numpy as np
     from symmotor.util import codegen
@@ -249,7 +249,8 @@ def test_fast_kernel_defers_updates_into_the_next_product(n_steps, nb):
     fast = codegen.InplaceKernel(step, 0.1, n_steps, mode="fast")
     ref = codegen.InplaceKernel(step, 0.1, n_steps, mode="reference")
     assert list(fast.deferred) == [1] and not ref.deferred
-    assert [e.numel() for e in fast.act_parts[0]] == [5, nb]  # passed as its factors
+    # a Kronecker activation is passed as its factors, another one whole
+    assert [e.numel() for e in fast.act_parts[0]] == ([5, nb] if nb > 1 else [5])
     rng = np.random.default_rng(4)
     s0, W0 = rng.uniform(0, 1, 2), rng.standard_normal((2, 5 * nb))
     for W, x in ((np.zeros((2, 5 * nb)), np.zeros(2)), (W0, np.array([1e3, 1e3])),

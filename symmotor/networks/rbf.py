@@ -146,7 +146,8 @@ class Grid:
             rounding (a target on the boundary of D_id) counts as inside.
         """
         lo, hi = self._box(rtol)
-        bad = (np.atleast_2d(u) < lo) | (np.atleast_2d(u) > hi)
+        u = np.atleast_2d(u)
+        bad = (u < lo) | (u > hi)
         return reduce(np.logical_or, bad.T)  # faster than any(axis=1) over short rows
 
     def _box(self, rtol):

@@ -1003,7 +1003,8 @@ class InplaceKernel:
         pre_names += [names_out[k] for k in small + pre_rec]
         self.pre_rec = pre_rec
         base = step.name()
-        self.pre_a = None
+        self.pre_a, self.act_parts, self.act_needed, self.act_of = None, [], [], {}
+        self.n_shared = []
         if self.deferred:  # pre cut at the deferred products: pre_a -> products -> pre
             acts = []  # (activation, symbol)
             y_syms = {}
@@ -1114,12 +1115,12 @@ class InplaceKernel:
         for k in self.deferred:  # the product W g and the pending (rate c)
             tmp[("y", k)], tmp[("rc", k)] = off, off + 2
             off += 4
-        acts = self.act_parts if self.deferred else []
+        acts = self.act_parts
         for q, parts in enumerate(acts):  # this step's and the last step's activation
             size = sum(e.numel() for e in parts)
             tmp[("ga", q)], tmp[("gb", q)] = off, off + size
             off += 2 * size
-        for j, nnz in enumerate(self.n_shared if self.deferred else []):
+        for j, nnz in enumerate(self.n_shared):
             tmp[("h", j)] = off
             off += nnz
         n_tmp = off
