@@ -45,6 +45,21 @@ def test_bayes_rate_drives_lambda_toward_the_better_module():
     assert dlam[0] > 0 > dlam[1]
 
 
+def test_shared_scale_gives_the_evidence_to_the_better_predictor():
+    """Task 3's first reaches at a seed whose task-1 variance is large: the trained module
+    (sig2 = 2.3) predicts worse than the empty one (sig2 = 10, its initial value). With a
+    variance per module the trained module still gains responsibility (it is charged less
+    for its noise level); on the shared scale the better predictor gains it."""
+    lam, sig2, sq_err = ca.DM([0.9, 0.1]), ca.DM([2.3, 10.0]), ca.DM([5.0, 1.0])
+    z = ca.DM.zeros(2)
+    d_bayes = np.asarray(gating.get("consolidating").rates(lam, sig2, sq_err, z, 0.0)[0])
+    d_shared = np.asarray(gating.get("shared").rates(lam, sig2, sq_err, z, 0.0)[0])
+    assert d_bayes[0] > 0 > d_shared[0]
+    # equal errors: no evidence on the shared scale, only the switching prior acts
+    d_eq = np.asarray(gating.get("shared").rates(lam, sig2, ca.DM([3.0, 3.0]), z, 0.0)[0])
+    np.testing.assert_allclose(d_eq.ravel(), 0.02 * (0.5 - np.array([0.9, 0.1])), atol=1e-15)
+
+
 def test_constants_are_carried_by_the_instance():
     # halving tau_lambda doubles the soft-max responsibility rate; sigma^2 rate unchanged
     (d2, s2, _), _ = _eval(gating.Softmax(), "rates")

@@ -57,7 +57,8 @@ def test_the_registry_holds_the_provided_strategies():
 def test_instance_carries_its_constants(cls):
     s = cls(usage_scale=200)
     assert s.params.usage_scale == 200 and s.params.tau_lambda == 2.0
-    assert cls().params == GatingParams()
+    assert cls().params == GatingParams(**cls.defaults)  # the class's own constants
+    assert cls(GatingParams()).params == GatingParams()  # explicit params win
     assert cls(GatingParams(kappa=3.0)).params.kappa == 3.0
     assert cls(GatingParams(kappa=3.0), kappa=4.0).params.kappa == 4.0
     t = s.with_params(tau_lambda=1.0)
@@ -94,7 +95,7 @@ def test_repr_shows_every_constant(cls):
 @pytest.mark.parametrize("cls", CLASSES, ids=IDS)
 def test_get_by_name_class_and_instance(cls, registered):
     by_name = gating.get(cls.name)
-    assert type(by_name) is cls and by_name.params == GatingParams()
+    assert type(by_name) is cls and by_name.params == GatingParams(**cls.defaults)
     assert gating.get(cls.name, GatingParams(kappa=5.0)).params.kappa == 5.0
     by_cls = gating.get(cls, GatingParams(tau_sigma=7.0))
     assert type(by_cls) is cls and by_cls.params.tau_sigma == 7.0

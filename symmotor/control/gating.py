@@ -37,8 +37,8 @@ import numpy as np
 
 from symmotor.model.params import check_positive
 
-__all__ = ["GatingParams", "Strategy", "Softmax", "Fixed", "Bayes", "Consolidating", "Cued",
-           "Robust", "Calibrated", "Novelty", "STRATEGIES", "register", "get", "soft_max",
+__all__ = ["GatingParams", "Strategy", "Softmax", "Fixed", "Bayes", "Consolidating", "Shared",
+           "Cued", "Robust", "Calibrated", "Novelty", "STRATEGIES", "register", "get", "soft_max",
            "neg_log_likelihood", "competence", "competent_use"]
 
 STRATEGIES: dict = {}
@@ -62,7 +62,7 @@ def get(strategy, params=None):
         A registered name (:data:`STRATEGIES`), a subclass (instantiated with ``params``)
         or an instance (returned as it is; ``params`` must then be None).
     params : GatingParams, optional
-        Constants for a name or a class.
+        Constants for a name or a class (default: the class's own, its ``defaults``).
     """
     if isinstance(strategy, Strategy):
         if params is not None:
@@ -161,6 +161,9 @@ class Strategy:
         Which error the forward models learn from: the blended one of (5.10), each
         module's own, or None to defer to
         :class:`~symmotor.control.controller.ControllerParams` (class attribute).
+    defaults : dict
+        Constants in which the strategy differs from :class:`GatingParams`'s defaults,
+        used when no ``params`` are given (class attribute; empty for most).
     params : GatingParams
         The instance's constants.
 
@@ -186,9 +189,10 @@ class Strategy:
 
     name = "strategy"
     fd_error = None
+    defaults: dict = {}
 
     def __init__(self, params=None, **constants):
-        params = GatingParams() if params is None else params
+        params = GatingParams(**self.defaults) if params is None else params
         if not isinstance(params, GatingParams):
             raise TypeError(f"params must be a GatingParams, got {type(params).__name__}")
         known = {f.name for f in fields(GatingParams)}
@@ -300,19 +304,15 @@ def neg_log_likelihood(sq_err, sig2):
     return sq_err / (2 * sig2) + ca.log(sig2)
 
 
-def _bayes_rate(lam, sig2, sq_err, prior, p):
+def _bayes_rate(lam, e, prior, p):
     """Continuous-time HMM (Wonham) filter: evidence plus switching toward ``prior``.
 
     ``dlam_i = kappa lam_i (ebar - e_i) + q (prior_i - lam_i)`` with ``e_i`` the negative
-    log-likelihood of module i's 2-D Gaussian prediction error of per-axis variance
-    ``sig2_i``, ``e_i = sq_err_i / (2 sig2_i) + log sig2_i`` (:func:`neg_log_likelihood`),
-    and ``ebar = sum_j lam_j e_j``: the log-likelihood ratio is integrated over time (over
+    log-likelihood of module i's present prediction error (:meth:`Bayes.evidence`) and
+    ``ebar = sum_j lam_j e_j``: the log-likelihood ratio is integrated over time (over
     the movement, not the instant), and a context switch at rate q pulls the posterior
-    toward the prior. Keeps lam on the simplex. Unlike the soft-max of (5.4), the
-    normalisation term ``log sig2_i`` does not let an uncertain (untrained) module win
-    every context.
+    toward the prior. Keeps lam on the simplex.
     """
-    e = neg_log_likelihood(sq_err, sig2)
     ebar = ca.dot(lam, e)
     return p.kappa * lam * (ebar - e) + p.switch_rate * (prior - lam)
 
@@ -337,6 +337,13 @@ class Bayes(Strategy):
         p = self.params
         return lam ** p.gate_power
 
+    def evidence(self, lam, sig2, sq_err):
+        """Per-module negative log-likelihood ``e_i`` of the present errors: a 2-D Gaussian
+        of per-axis variance ``sig2_i``, ``sq_err_i / (2 sig2_i) + log sig2_i``
+        (:func:`neg_log_likelihood`). Unlike the soft-max of (5.4), the normalisation term
+        ``log sig2_i`` does not let an uncertain (untrained) module win every context."""
+        return neg_log_likelihood(sq_err, sig2)
+
     def prior(self, lam, z, cue):
         """Switching prior of the HMM filter: uniform."""
         n = lam.numel()
@@ -345,7 +352,7 @@ class Bayes(Strategy):
     def rates(self, lam, sig2, sq_err, z, cue):
         """Rates of the HMM filter and of (5.6)."""
         p = self.params
-        dlam = _bayes_rate(lam, sig2, sq_err, self.prior(lam, z, cue), p)
+        dlam = _bayes_rate(lam, self.evidence(lam, sig2, sq_err), self.prior(lam, z, cue), p)
         return (dlam, self.variance_rate(lam, sig2, sq_err, z),
                 self._z_rate(lam, z, cue, sq_err, sig2))
 
@@ -363,7 +370,7 @@ class Bayes(Strategy):
         normalise. Its first-order expansion is :meth:`rates`; it keeps lambda positive
         and on the simplex for any error."""
         p = self.params
-        e = neg_log_likelihood(sq_err, sig2)
+        e = self.evidence(lam, sig2, sq_err)
         mixed = (1 - p.switch_rate * dt) * lam + p.switch_rate * dt * self.prior(lam, z, cue)
         post = mixed * ca.exp(-p.kappa * dt * (e - ca.mmin(e)))
         lam2 = post / ca.sum1(post)
@@ -400,6 +407,43 @@ class Consolidating(Bayes):
         p = self.params
         return lam ** p.gate_power / (1 + (1 - self.competence(sq_err, sig2)) * z
                                       / p.usage_scale)
+
+
+@register
+class Shared(Consolidating):
+    """:class:`Consolidating` whose likelihood measures every module's error on one
+    noise scale, the responsibility-weighted variance (MOSAIC's single scaling
+    parameter: Haruno, Wolpert and Kawato 2001)::
+
+        e_i = sq_err_i / (2 sigbar^2),   sigbar^2 = sum_j lam_j sig2_j
+
+    With a variance per module (:meth:`Bayes.evidence`), the term ``log sig2_i`` charges
+    a module for its own noise level. A module that has not been used still carries its
+    initial variance (10 for task 3's empty module), which is a prior guess, not an
+    estimate, yet it costs the module ``kappa (log 10 - log sig2_1)`` of log-evidence per
+    second against the trained module; and a trained module whose variance is large
+    keeps a new context whose errors are within that variance (it is then re-trained on
+    it). Measured on one scale,
+    the module that predicts better gains the evidence, whatever the variances. The
+    variances still follow (5.6); they set the scale (and so how fast the evidence
+    accumulates), not which module it favours. Learning gates and consolidation are
+    those of :class:`Consolidating`.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> s = Shared()
+    >>> e = s.evidence(ca.DM([0.9, 0.1]), ca.DM([2.0, 10.0]), ca.DM([4.0, 1.0]))
+    >>> [round(float(v), 4) for v in e.nz]      # 4 / (2 * 2.8), 1 / (2 * 2.8)
+    [0.7143, 0.1786]
+    """
+
+    name = "shared"
+    defaults = {"gate_power": 5.0, "usage_scale": 150.0}
+
+    def evidence(self, lam, sig2, sq_err):
+        """``sq_err_i / (2 sum_j lam_j sig2_j)``: the errors on the common scale."""
+        return sq_err / (2 * ca.dot(lam, sig2))
 
 
 @register

@@ -49,7 +49,7 @@ from symmotor.model.simulate import make_integrator
 from symmotor.model.trajectory import targets as centre_out_targets
 from symmotor.recipes import ALPHA, home_loop_limit, sizes
 from symmotor.reproduce.report import section
-from symmotor.reproduce.sections.gating import STRATEGIES, train_task3
+from symmotor.reproduce.sections.gating import train_task3
 from symmotor.reproduce.sections.tasks import two_module_controller
 from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
@@ -59,8 +59,9 @@ B_MAX = 60.0
 #: ``b_c`` is continued in units of 10 N s/m (so that steps in state and parameter are
 #: commensurate); ``alpha_id`` in units of 0.01.
 B_UNIT, ALPHA_UNIT = 10.0, 0.01
-#: The strategies of map 2: the default (first of the gating comparison) and the thesis's.
-MAP_STRATEGIES = (STRATEGIES[0], "softmax")
+#: The strategies of map 2: consolidation (the default before the shared-scale
+#: likelihood; the README's Bifurcations section reports its maps) and the thesis's soft-max.
+MAP_STRATEGIES = ("consolidating", "softmax")
 #: Neimark-Sacker points with a smaller angle [rad] are a multiplier pair at 1 (map 2).
 THETA_MIN = 1e-2
 #: b_c values at which the learning-loop curve is checked and reported [N s/m].

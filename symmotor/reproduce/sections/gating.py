@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, fields, replace
+from dataclasses import asdict, fields
 
 import numpy as np
 
@@ -24,7 +24,7 @@ from symmotor.util.plotting import plt
 NEUTRAL_TOL = 1e-2
 
 #: Strategies compared in ``task3_stable``; the first is the default ("best").
-STRATEGIES = ("consolidating", "bayes", "cued", "softmax")
+STRATEGIES = ("shared", "consolidating", "bayes", "cued", "softmax")
 
 
 def initial_z(strategy, task1_use):
@@ -36,15 +36,17 @@ def initial_z(strategy, task1_use):
     return z
 
 
-def gating_params(ctx):
-    """Gating constants with ``--set gating.FIELD=VALUE`` overrides."""
+def strategy_for(ctx, name):
+    """Strategy ``name`` with its own constants (:attr:`Strategy.defaults
+    <symmotor.control.gating.Strategy>`) and the run's ``--set gating.FIELD=VALUE``
+    overrides."""
     names = {f.name for f in fields(gating.GatingParams)}
     over = {k[len("gating."):]: float(v) for k, v in ctx.options.items()
             if k.startswith("gating.")}
     bad = sorted(set(over) - names)
     if bad:
         raise ValueError(f"unknown gating option(s) {bad}; known: {sorted(names)}")
-    return replace(gating.GatingParams(), **over)
+    return gating.get(name).with_params(**over)
 
 
 #: The two validation contexts of task 3: (name, curl gain b_c, cue).
@@ -54,7 +56,7 @@ CONTEXTS = (("context1", 0.0, 0.0), ("context2", 40.0, 1.0))
 def train_task3(ctx, name, traced=False):
     """Task 3 with strategy ``name``; with ``traced`` every set is run (no checkpoint) and
     recorded by :func:`symmotor.analysis.retention.trace` (returned as the fifth item)."""
-    strategy = gating.get(name, gating_params(ctx))
+    strategy = strategy_for(ctx, name)
     c1 = _single(ctx, "task1")[0]
     ctrl = two_module_controller(ctx, [0.9, 0.1], False, strategy)
     ctrl.z = initial_z(strategy, c1.z[0])
@@ -255,7 +257,7 @@ def task3_stable(ctx):
             ctx.row(f"task3_stable [{name}] cycle map, learning on", "-", ev["cycle_verdict"])
     best = names[0]
     res = {"strategy": best, "outcome": comparison[best]["outcome"],
-           "gating_params": asdict(gating_params(ctx)),
+           "gating_params": asdict(strategy_for(ctx, best).params),
            "lambda_context1": comparison[best]["lambda"]["context1"],
            "lambda_context2": comparison[best]["lambda"]["context2"],
            "validation_rms_mm": comparison[best]["validation_rms_mm"],

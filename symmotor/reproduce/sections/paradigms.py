@@ -10,12 +10,11 @@ import time
 import numpy as np
 
 from symmotor.analysis import twostate
-from symmotor.control import gating
 from symmotor.control import paradigms as pd
 from symmotor.control.protocol import Block, Protocol
 from symmotor.recipes import task_controller
 from symmotor.reproduce.report import section
-from symmotor.reproduce.sections.gating import initial_z, gating_params
+from symmotor.reproduce.sections.gating import initial_z, strategy_for
 from symmotor.reproduce.sections.tasks import _single, ik_model
 from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
@@ -48,7 +47,7 @@ def _factory(ctx, name, c1):
     the start. ``c1`` is the task-1 controller."""
     ik = ik_model(ctx)
     plant = pd.paradigm_plant()
-    strategy = gating.get(name, gating_params(ctx))
+    strategy = strategy_for(ctx, name)
     s1 = float(c1.sig2[0])
     if name == "fixed":
         ctrl = task_controller([copy.deepcopy(c1.modules[0])], ik, [1.0], [s1], strategy,
