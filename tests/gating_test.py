@@ -45,19 +45,26 @@ def test_bayes_rate_drives_lambda_toward_the_better_module():
     assert dlam[0] > 0 > dlam[1]
 
 
-def test_shared_scale_gives_the_evidence_to_the_better_predictor():
+def test_pooled_and_shared_scales_give_the_evidence_to_the_better_predictor():
     """Task 3's first reaches at a seed whose task-1 variance is large: the trained module
     (sig2 = 2.3) predicts worse than the empty one (sig2 = 10, its initial value). With a
     variance per module the trained module still gains responsibility (it is charged less
-    for its noise level); on the shared scale the better predictor gains it."""
+    for its noise level); on the shared scale, or with the new module's variance pooled,
+    the better predictor gains it."""
     lam, sig2, sq_err = ca.DM([0.9, 0.1]), ca.DM([2.3, 10.0]), ca.DM([5.0, 1.0])
     z = ca.DM.zeros(2)
-    d_bayes = np.asarray(gating.get("consolidating").rates(lam, sig2, sq_err, z, 0.0)[0])
-    d_shared = np.asarray(gating.get("shared").rates(lam, sig2, sq_err, z, 0.0)[0])
-    assert d_bayes[0] > 0 > d_shared[0]
+    def dlam(name, sq_err, z):
+        return np.asarray(gating.get(name).rates(lam, sig2, sq_err, z, 0.0)[0]).ravel()
+    assert dlam("consolidating", sq_err, z)[0] > 0 > dlam("shared", sq_err, z)[0]
     # equal errors: no evidence on the shared scale, only the switching prior acts
-    d_eq = np.asarray(gating.get("shared").rates(lam, sig2, ca.DM([3.0, 3.0]), z, 0.0)[0])
-    np.testing.assert_allclose(d_eq.ravel(), 0.02 * (0.5 - np.array([0.9, 0.1])), atol=1e-15)
+    np.testing.assert_allclose(dlam("shared", ca.DM([3.0, 3.0]), z),
+                               0.02 * (0.5 - np.array([0.9, 0.1])), atol=1e-15)
+    # pooled: the new module (z = 0) is judged on the pool, so it gains as on the shared
+    # scale; once both are experienced the per-module likelihood is recovered
+    assert dlam("pooled", sq_err, ca.DM([470.0, 0.0]))[0] < 0
+    exp = ca.DM([1e12, 1e12])
+    np.testing.assert_allclose(dlam("pooled", sq_err, exp), dlam("consolidating", sq_err, exp),
+                               rtol=1e-9)
 
 
 def test_constants_are_carried_by_the_instance():
@@ -90,6 +97,15 @@ def test_thesis_softmax_fails_the_same_toy():
     from symmotor.control.toy import two_context_toy
     r = two_context_toy("softmax", train_s=60.0, eval_s=10.0, dt=0.02)
     assert r["lambda_A"][0] < 0.9 or r["module1_drift"] > 0.1
+
+
+@pytest.mark.slow
+def test_pooled_variances_fail_the_toy_whose_module_1_variance_is_far_below_the_pool():
+    """The limitation the README states: with no recorded use, module 1's variance (0.01)
+    is replaced by the pool, and module 1 keeps context B."""
+    from symmotor.control.toy import two_context_toy
+    r = two_context_toy("pooled", train_s=60.0, eval_s=10.0, dt=0.02)
+    assert r["lambda_B"][0] > 0.5 and r["module1_drift"] > 0.1
 
 
 def _gains(strategy, lam, z, sq_err, sig2=(1.0, 1.0)):

@@ -8,8 +8,10 @@ analysed alike.
 Recipe
 ------
 1. Take a provided strategy: ``Softmax()`` (the thesis's), ``Fixed()``, ``Bayes()``,
-   ``Consolidating(usage_scale=200)``, ``Robust()``, ``Cued()``; constants are keyword arguments (fields
-   of :class:`GatingParams`; unknown keywords raise ``TypeError``).
+   ``Consolidating(usage_scale=200)``, ``Pooled()`` (the default of the reproduction),
+   ``Cued()``, or one of the variants tried as remedies (``Shared``, ``Robust``,
+   ``Calibrated``, ``Novelty``); constants are keyword arguments (fields of
+   :class:`GatingParams`; unknown keywords raise ``TypeError``).
 2. Or subclass one and override :meth:`Strategy.rates` (and :meth:`Strategy.step` if the
    Euler step of the rates is not what you want); a subclass may add constants of its own
    in ``__init__``.
@@ -37,9 +39,9 @@ import numpy as np
 
 from symmotor.model.params import check_positive
 
-__all__ = ["GatingParams", "Strategy", "Softmax", "Fixed", "Bayes", "Consolidating", "Shared",
-           "Cued", "Robust", "Calibrated", "Novelty", "STRATEGIES", "register", "get", "soft_max",
-           "neg_log_likelihood", "competence", "competent_use"]
+__all__ = ["GatingParams", "Strategy", "Softmax", "Fixed", "Bayes", "Consolidating", "Pooled",
+           "Shared", "Cued", "Robust", "Calibrated", "Novelty", "STRATEGIES", "register", "get",
+           "soft_max", "neg_log_likelihood", "pooled_variance", "competence", "competent_use"]
 
 STRATEGIES: dict = {}
 
@@ -337,10 +339,11 @@ class Bayes(Strategy):
         p = self.params
         return lam ** p.gate_power
 
-    def evidence(self, lam, sig2, sq_err):
+    def evidence(self, lam, sig2, sq_err, z):
         """Per-module negative log-likelihood ``e_i`` of the present errors: a 2-D Gaussian
         of per-axis variance ``sig2_i``, ``sq_err_i / (2 sig2_i) + log sig2_i``
-        (:func:`neg_log_likelihood`). Unlike the soft-max of (5.4), the normalisation term
+        (:func:`neg_log_likelihood`; ``z``, the strategy's state, is there for
+        subclasses). Unlike the soft-max of (5.4), the normalisation term
         ``log sig2_i`` does not let an uncertain (untrained) module win every context."""
         return neg_log_likelihood(sq_err, sig2)
 
@@ -352,7 +355,8 @@ class Bayes(Strategy):
     def rates(self, lam, sig2, sq_err, z, cue):
         """Rates of the HMM filter and of (5.6)."""
         p = self.params
-        dlam = _bayes_rate(lam, self.evidence(lam, sig2, sq_err), self.prior(lam, z, cue), p)
+        dlam = _bayes_rate(lam, self.evidence(lam, sig2, sq_err, z),
+                           self.prior(lam, z, cue), p)
         return (dlam, self.variance_rate(lam, sig2, sq_err, z),
                 self._z_rate(lam, z, cue, sq_err, sig2))
 
@@ -370,7 +374,7 @@ class Bayes(Strategy):
         normalise. Its first-order expansion is :meth:`rates`; it keeps lambda positive
         and on the simplex for any error."""
         p = self.params
-        e = self.evidence(lam, sig2, sq_err)
+        e = self.evidence(lam, sig2, sq_err, z)
         mixed = (1 - p.switch_rate * dt) * lam + p.switch_rate * dt * self.prior(lam, z, cue)
         post = mixed * ca.exp(-p.kappa * dt * (e - ca.mmin(e)))
         lam2 = post / ca.sum1(post)
@@ -409,41 +413,74 @@ class Consolidating(Bayes):
                                       / p.usage_scale)
 
 
+def pooled_variance(lam, sig2):
+    """The responsibility-weighted variance ``sum_j lam_j sig2_j``: the noise level of the
+    present (blended) prediction."""
+    return ca.dot(lam, sig2)
+
+
 @register
-class Shared(Consolidating):
-    """:class:`Consolidating` whose likelihood measures every module's error on one
-    noise scale, the responsibility-weighted variance (MOSAIC's single scaling
-    parameter: Haruno, Wolpert and Kawato 2001)::
+class Pooled(Consolidating):
+    """:class:`Consolidating` whose likelihood takes each module's variance only as far
+    as the module's experience supports it.
 
-        e_i = sq_err_i / (2 sigbar^2),   sigbar^2 = sum_j lam_j sig2_j
+    In the per-module likelihood of :meth:`Bayes.evidence`, ``e_i = sq_err_i / (2 sig2_i)
+    + log sig2_i``, the variance of a module that has not been used is its initial value
+    (10 for task 3's empty module): a prior guess, not an estimate. It costs the new
+    module ``kappa (log 10 - log sig2_1)`` of log-evidence per second against the trained
+    module even where it predicts better, and a trained module whose variance is large
+    keeps a new context whose errors are within that variance (and is re-trained on it).
+    Here each module's variance is shrunk toward the pooled one, :func:`pooled_variance`,
+    with the weight of a prior of ``usage_scale`` seconds against the module's competent
+    use ``z_i`` (the conjugate, pooled-variance estimate of a hierarchical model)::
 
-    With a variance per module (:meth:`Bayes.evidence`), the term ``log sig2_i`` charges
-    a module for its own noise level. A module that has not been used still carries its
-    initial variance (10 for task 3's empty module), which is a prior guess, not an
-    estimate, yet it costs the module ``kappa (log 10 - log sig2_1)`` of log-evidence per
-    second against the trained module; and a trained module whose variance is large
-    keeps a new context whose errors are within that variance (it is then re-trained on
-    it). Measured on one scale,
-    the module that predicts better gains the evidence, whatever the variances. The
-    variances still follow (5.6); they set the scale (and so how fast the evidence
-    accumulates), not which module it favours. Learning gates and consolidation are
-    those of :class:`Consolidating`.
+        s_i = (usage_scale sigbar^2 + z_i sig2_i) / (usage_scale + z_i)
+        e_i = sq_err_i / (2 s_i) + log s_i
+
+    A new module (``z_i = 0``) is judged on the common scale, so the evidence goes to the
+    module that predicts better (MOSAIC's single scaling parameter: Haruno, Wolpert and
+    Kawato 2001); an experienced one (``z_i >> usage_scale``) on its own noise level, as
+    in :class:`Consolidating`. The variances, learning gates and consolidation are those
+    of :class:`Consolidating`; the constants (``defaults``) were chosen once over seeds
+    0-19 of task 3 (README, Retention across seeds).
 
     Examples
     --------
     >>> import casadi as ca
-    >>> s = Shared()
-    >>> e = s.evidence(ca.DM([0.9, 0.1]), ca.DM([2.0, 10.0]), ca.DM([4.0, 1.0]))
-    >>> [round(float(v), 4) for v in e.nz]      # 4 / (2 * 2.8), 1 / (2 * 2.8)
-    [0.7143, 0.1786]
+    >>> s = Pooled()
+    >>> e = s.evidence(ca.DM([0.9, 0.1]), ca.DM([2.0, 10.0]), ca.DM([4.0, 1.0]),
+    ...                ca.DM([450.0, 0.0]))
+    >>> [round(float(v), 4) for v in e.nz]   # s = (2.2, 2.8): the new module on the pool
+    [1.6975, 1.2082]
+    """
+
+    name = "pooled"
+    defaults = {"gate_power": 5.0, "usage_scale": 150.0}
+
+    def evidence(self, lam, sig2, sq_err, z):
+        """``sq_err_i / (2 s_i) + log s_i`` with the shrunk variances ``s_i``."""
+        k = self.params.usage_scale
+        s = (k * pooled_variance(lam, sig2) + z * sig2) / (k + z)
+        return neg_log_likelihood(sq_err, s)
+
+
+@register
+class Shared(Consolidating):
+    """:class:`Consolidating` whose likelihood measures every module's error on one
+    scale, :func:`pooled_variance` (:class:`Pooled` with every module treated as new)::
+
+        e_i = sq_err_i / (2 sigbar^2)
+
+    A step toward :class:`Pooled`, kept with its results: it ends the swaps of task 3,
+    but between two trained modules it discards what their own variances say.
     """
 
     name = "shared"
     defaults = {"gate_power": 5.0, "usage_scale": 150.0}
 
-    def evidence(self, lam, sig2, sq_err):
-        """``sq_err_i / (2 sum_j lam_j sig2_j)``: the errors on the common scale."""
-        return sq_err / (2 * ca.dot(lam, sig2))
+    def evidence(self, lam, sig2, sq_err, z):
+        """``sq_err_i / (2 sigbar^2)``: the errors on the common scale."""
+        return sq_err / (2 * pooled_variance(lam, sig2))
 
 
 @register

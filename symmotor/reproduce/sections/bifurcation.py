@@ -59,7 +59,7 @@ B_MAX = 60.0
 #: ``b_c`` is continued in units of 10 N s/m (so that steps in state and parameter are
 #: commensurate); ``alpha_id`` in units of 0.01.
 B_UNIT, ALPHA_UNIT = 10.0, 0.01
-#: The strategies of map 2: consolidation (the default before the shared-scale
+#: The strategies of map 2: consolidation (the default before the pooled-variance
 #: likelihood; the README's Bifurcations section reports its maps) and the thesis's soft-max.
 MAP_STRATEGIES = ("consolidating", "softmax")
 #: Neimark-Sacker points with a smaller angle [rad] are a multiplier pair at 1 (map 2).

@@ -24,7 +24,7 @@ from symmotor.util.plotting import plt
 NEUTRAL_TOL = 1e-2
 
 #: Strategies compared in ``task3_stable``; the first is the default ("best").
-STRATEGIES = ("shared", "consolidating", "bayes", "cued", "softmax")
+STRATEGIES = ("pooled", "consolidating", "bayes", "cued", "softmax")
 
 
 def initial_z(strategy, task1_use):
