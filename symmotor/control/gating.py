@@ -328,7 +328,8 @@ class Bayes(Strategy):
     made continuous; Wonham 1964). Each forward model learns from its own error
     (competitive learning), so a module that is not responsible is not pulled toward the
     current context, and learning is gated by ``lam_i ** gate_power`` (a soft
-    winner-take-all). Variances follow (5.6).
+    winner-take-all). Variances follow (5.6). A subclass changes the likelihood by
+    overriding :meth:`evidence`.
     """
 
     name = "bayes"
@@ -442,7 +443,11 @@ class Pooled(Consolidating):
     Kawato 2001); an experienced one (``z_i >> usage_scale``) on its own noise level, as
     in :class:`Consolidating`. The variances, learning gates and consolidation are those
     of :class:`Consolidating`; the constants (``defaults``) were chosen once over seeds
-    0-19 of task 3 (README, Retention across seeds).
+    0-19 of task 3 (README, Retention across seeds). A trained module whose variance is
+    far below the pool and whose use is not recorded (``z_i`` small) is judged on the
+    pool instead of its own noise, so the evidence against it accumulates slowly: in the
+    two-context toy (:mod:`symmotor.control.toy`, no use recorded) it keeps the new
+    context.
 
     Examples
     --------
