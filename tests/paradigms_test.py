@@ -274,7 +274,7 @@ def test_quick_section_contract_and_verdicts(tmp_path):
     results, _ = run_sections(["paradigms"], tmp_path, quick=True)
     res = json.loads((tmp_path / "results.json").read_text())["paradigms"]
     assert "error" not in results["paradigms"], results["paradigms"]
-    strategies = ("fixed", "softmax", "bayes", "consolidating", "cued")
+    strategies = ("fixed", "softmax", "bayes", "consolidating", "pooled", "cued")
     for ph in pd.CRITERIA:
         assert set(res[ph]) == set(strategies)
         for name in strategies:

@@ -20,14 +20,14 @@ from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
 
 #: Strategies in the report's order; ``fixed`` runs one module, the others two.
-ORDER = ("fixed", "softmax", "bayes", "consolidating", "cued")
+ORDER = ("fixed", "softmax", "bayes", "consolidating", "pooled", "cued")
 
 #: Record keys kept in the stored series.
 KEYS = ("phase", "kind", "b_c", "goal", "max_perp_mm", "early_perp_mm", "adaptation_index",
         "probe_index", "lam")
 
 COLORS = {"fixed": "C0", "softmax": "C1", "bayes": "C2", "consolidating": "C3",
-          "cued": "C4"}
+          "pooled": "C5", "cued": "C4"}
 PHASE_COLORS = {"A": "C3", "adapt": "C3", "readapt": "C3", "retest": "C3", "pair": "C3",
                 "naive": "C3", "B": "C0", "clamp": "0.6", "after": "0.6"}
 
