@@ -470,18 +470,18 @@ class Pooled(Consolidating):
 
 
 @register
-class Shared(Consolidating):
-    """:class:`Consolidating` whose likelihood measures every module's error on one
-    scale, :func:`pooled_variance` (:class:`Pooled` with every module treated as new)::
+class Shared(Pooled):
+    """:class:`Pooled` with every module treated as new: each module's error is measured
+    on one scale, :func:`pooled_variance`::
 
         e_i = sq_err_i / (2 sigbar^2)
 
-    A step toward :class:`Pooled`, kept with its results: it ends the swaps of task 3,
-    but between two trained modules it discards what their own variances say.
+    The first form of :class:`Pooled` (its constants), kept with its results: it ends the
+    swaps of task 3, but between two trained modules it discards what their own variances
+    say.
     """
 
     name = "shared"
-    defaults = {"gate_power": 5.0, "usage_scale": 150.0}
 
     def evidence(self, lam, sig2, sq_err, z):
         """``sq_err_i / (2 sigbar^2)``: the errors on the common scale."""
