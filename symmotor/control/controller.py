@@ -53,6 +53,11 @@ DIAG = {"x": slice(0, 2), "xd": slice(2, 4), "xdd": slice(4, 6), "xdd_hat": slic
         "u": slice(8, 10), "xdot": slice(10, 12)}
 N_DIAG = 12
 
+#: Rows of ``diag`` that are the inputs of the inverse nets (x, xdot, xd) and of the
+#: forward nets (x, xdot, u), in the nets' input order.
+_NET_INPUTS = tuple(np.r_[tuple(DIAG[k] for k in keys)]
+                    for keys in (("x", "xdot", "xd"), ("x", "xdot", "u")))
+
 #: Learning and gating entries of the run-time hyper-parameter vector of the compiled
 #: step; the plant's field parameters follow them (:attr:`Controller.hyper_names`).
 HYPER = ("alpha_id", "alpha_fd", "tol_id", "ramp_id", "tol_fd", "ramp_fd", "gate_on", "cue")
@@ -60,6 +65,16 @@ HYPER = ("alpha_id", "alpha_fd", "tol_id", "ramp_id", "tol_fd", "ramp_fd", "gate
 #: Largest magnitude of any state, weight or diagnostic of a move that is not divergence:
 #: beyond it a square (an error norm, the gating's input) overflows.
 _RANGE = 1e150
+
+
+def _point_key(p, name):
+    """A hand position as the pair of floats ``(x, y)``; ``ValueError`` naming ``name``
+    unless it has two entries."""
+    a = np.ravel(np.asarray(p, dtype=float))
+    if a.shape != (2,):
+        raise ValueError(f"{name} must be a hand position (x, y), got shape "
+                         f"{np.shape(p)}")
+    return float(a[0]), float(a[1])
 
 
 @dataclass(frozen=True)
@@ -488,9 +503,9 @@ class Controller:
             raise ValueError(f"field must be a dict of parameter values by name "
                              f"{self.plant.field.names}, got {field!r}")
         p_field = self.plant.values(**(field or {}))
-        return np.concatenate([[on * cp.alpha_id, on * cp.alpha_fd, cp.tol_id, cp.ramp_id,
-                                cp.tol_fd, cp.ramp_fd, 1.0 if gate else 0.0, cue],
-                               np.ravel(p_field)]).astype(float)
+        return np.array([on * cp.alpha_id, on * cp.alpha_fd, cp.tol_id, cp.ramp_id,
+                         cp.tol_fd, cp.ramp_fd, 1.0 if gate else 0.0, cue,
+                         *np.ravel(p_field).tolist()], dtype=float)
 
     def _divergence(self, goal, args, out):
         """The message of :meth:`run_move` for a move that left the finite numbers: the
@@ -636,15 +651,15 @@ class Controller:
                 m.id.W, m.fd.W = out[1 + i], out[1 + n + i]
         if learn or gate:
             self.lam, self.sig2, self.z = (o.ravel() for o in out[1 + 2 * n:4 + 2 * n])
-        r = self._move_record(out[-1])
-        u_id = np.hstack([r["x"], r["xdot"], r["xd"]])
-        u_fd = np.hstack([r["x"], r["xdot"], r["u"]])
+        diag = out[-1]
+        u_id, u_fd = (diag[rows].T for rows in _NET_INPUTS)  # (n_steps, n_in) each
         for m in self.modules:   # inputs outside a network's domain: counted, not clipped
             m.id.stats.record(m.id.grid, u_id)
             m.fd.stats.record(m.fd.grid, u_fd)
-        if self.ik is not None:
-            self.ik.stats.record(self.ik.grid, np.vstack([r["x"], r["xd"]]))
-        return r
+        if self.ik is not None:  # the hand and the desired hand, each a point of its input
+            self.ik.stats.record(self.ik.grid, np.vstack([diag[DIAG["x"]].T,
+                                                          diag[DIAG["xd"]].T]))
+        return self._move_record(diag)
 
     def run_moves(self, states, starts, goals, fields=None, learn=True, gate=None,
                   cue=0.0, jit=None):
@@ -711,20 +726,25 @@ class Controller:
         """Inputs of the move Function for a reach from ``start`` to ``goal`` (checked
         for reach) with weights ``W``, ``V`` and ``lam``, ``sig2``, ``z``."""
         if "arm" not in self._fns:  # building Arm's Functions costs ~5 ms: once
-            self._fns["arm"] = Arm(self.arm_params)
+            arm = self._fns["arm"] = Arm(self.arm_params)
+            # reach checks and the start's angles, per point (a failed check is not kept)
             self._fns["ik"] = functools.lru_cache(maxsize=1024)(
-                lambda x, y: tuple(self._fns["arm"].ik(np.array([x, y]))))
-        self._fns["arm"].check_reach(np.vstack([start, goal]))
-        s0 = np.array(self._fns["ik"](*map(float, np.ravel(start))) + (0.0, 0.0))
+                lambda x, y: tuple(arm.ik(np.array([x, y]))))
+            self._fns["reach"] = functools.lru_cache(maxsize=1024)(
+                lambda x, y: arm.check_reach(np.array([x, y])))
+        q0 = self._fns["ik"](*_point_key(start, "start"))
+        self._fns["reach"](*_point_key(goal, "goal"))
+        s0 = np.array(q0 + (0.0, 0.0))
         Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
         ends = np.concatenate([np.ravel(start), np.ravel(goal)])
         return [s0, *W, *V, lam, sig2, z, ends, Wk, self.hyper(field, learn, gate, cue)]
 
     def _move_outputs(self, out, goal, args):
         """The move Function's outputs as float arrays; ``FloatingPointError`` when one
-        leaves the finite range (NaN fails both comparisons)."""
+        leaves the finite range (NaN fails the comparison)."""
         out = [np.asarray(o, dtype=float) for o in out]
-        if not all(o.max() <= _RANGE and o.min() >= -_RANGE for o in out if o.size):
+        every = np.concatenate([o.ravel() for o in out])  # one reduction: ~5 us each
+        if every.size and not np.abs(every).max() <= _RANGE:
             raise FloatingPointError(self._divergence(goal, args, out))
         return out
 

@@ -6,6 +6,7 @@ its values and names the offending value and the limit in a ``ValueError``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,6 +17,10 @@ __all__ = ["ArmParams", "TargetParams", "MoveParams", "check_finite",
 
 def check_finite(name, value):
     """Raise ``ValueError`` if ``value`` (scalar or array) holds NaN or inf."""
+    if type(value) in (float, int):  # a Python number: no array reduction (~5 us)
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {value!r}")
+        return np.asarray(value, dtype=float)
     arr = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {value!r}")

@@ -147,6 +147,9 @@ class Grid:
         """
         lo, hi = self._box(rtol)
         u = np.atleast_2d(u)
+        if len(u) and all((u.min(axis=0) >= lo).tolist()) and all(
+                (u.max(axis=0) <= hi).tolist()):  # the usual case: every column inside
+            return np.zeros(len(u), dtype=bool)
         bad = (u < lo) | (u > hi)
         return reduce(np.logical_or, bad.T)  # faster than any(axis=1) over short rows
 
@@ -239,9 +242,10 @@ class DomainStats:
             Inputs (N, n_in).
         """
         mask = grid.outside(u)
+        n_out = int(np.count_nonzero(mask))
         self.evaluated += len(mask)
-        self.outside += int(mask.sum())
-        if mask.any() and len(self.worst) < 5:
+        self.outside += n_out
+        if n_out and len(self.worst) < 5:
             self.worst.extend(np.atleast_2d(u)[mask][: 5 - len(self.worst)].tolist())
 
     def to_dict(self):

@@ -47,11 +47,14 @@ one multiply-add per add latency, because CasADi's summation order is kept.
   pairs each column of a 2 x n matrix with its input), Kronecker products of vectors are
   vector stores, the other 2-row rank-one updates are vector loops on ``(rate c) g^T``,
   an activation vector shared by several weight updates is copied once, and ``exp`` runs
-  through glibc's vector math library when gcc links it (:func:`vector_math`);
+  through glibc's vector math library when gcc links it (:func:`vector_math`), once per
+  activation over all its factors' Gaussians (:func:`_batched_exp`);
 - each driver loop is one C function called for every weight, so that identical modules
   stay identical (two inlined copies could be compiled with different sums);
 - the library is compiled with :data:`FAST_FLAGS` (reassociation, fused multiply-adds, no
-  errno) plus ``-march`` of this machine when gcc accepts it (:func:`native_arch`; the
+  errno, and ``-fno-semantic-interposition``, so that calls between the generated
+  functions of the shared library are direct and can be inlined, not made through its
+  procedure linkage table) plus ``-march`` of this machine when gcc accepts it (:func:`native_arch`; the
   portable baseline otherwise).
 
 Results differ from the reference in the last bits; updates with ``c = 0`` are still
@@ -80,9 +83,6 @@ __all__ = ["compiled", "cache_dir", "jit_available", "tuned_helpers", "InplaceKe
            "inplace_kernel", "kernel_flags", "native_arch", "KERNEL_MODES",
            "REFERENCE_FLAGS", "FAST_FLAGS", "FAST_PREAMBLE", "HELPERS_VERSION",
            "compiled_c", "step_work", "FoldKernel", "kernel_mode", "vector_math"]
-
-#: Version tag of the helper rewrite and the kernel driver (part of every cache key).
-HELPERS_VERSION = "helpers-2"
 
 #: Kernel modes of :class:`InplaceKernel`: ``"reference"`` (bit-identical to the
 #: interpreted step) and ``"fast"`` (reassociated, vectorised sums).
@@ -116,7 +116,8 @@ REFERENCE_FLAGS = ("-O2", "-ffp-contract=off", "-fvect-cost-model=dynamic")
 #: may be reassociated and multiply-adds fused; no ``-ffinite-math-only``, so NaN and
 #: infinity still propagate to the divergence checks.
 FAST_FLAGS = ("-O3", "-fno-math-errno", "-fassociative-math", "-fno-signed-zeros",
-              "-fno-trapping-math", "-ffp-contract=fast", "-Wno-psabi")
+              "-fno-trapping-math", "-ffp-contract=fast", "-fno-semantic-interposition",
+              "-Wno-psabi")
 
 _NATIVE = {}
 
@@ -774,6 +775,14 @@ def _replace_c_function(src, name, body):
     return src[:m.start()] + body + src[i + 1:]
 
 
+#: Version tag of the helper rewrite (part of every cache key): a digest of the helpers'
+#: C text, so that an edited helper is never served from an old build.
+HELPERS_VERSION = "helpers-" + hashlib.sha1("".join((
+    _MVEC_DECL, FAST_PREAMBLE, _MTIMES_DENSE, _MTIMES_DENSE_FAST, _KRON_DENSE,
+    _KRON_DENSE_FAST, _COPY, _CLEAR, _FAST_DRIVER_HELPERS, _FAST_KRON_HELPERS)).encode()
+    ).hexdigest()[:12]
+
+
 def tuned_helpers(src, fast=False):
     """CasADi-generated C ``src`` with its dense helpers replaced by faster ones that
     perform the same floating-point operations in the same order (identical results).
@@ -876,6 +885,49 @@ def _kron_factors(e):
             and 2 <= b.size1() <= 8)
 
 
+def _exp_groups(f):
+    """The ``exp`` nodes of ``f`` that are factors of one Kronecker product, grouped by
+    product (in factor order): the 1-D Gaussians of one RBF activation
+    (:meth:`symmotor.networks.rbf.Grid.activations`)."""
+    leaves, groups = {}, {}
+    for q in range(f.n_instructions()):
+        if f.instruction_id(q) != ca.OP_KRON:
+            continue
+        e = f.instruction_MX(q)
+        mine = []
+        for j in range(2):
+            d = e.dep(j)
+            if d.is_op(ca.OP_KRON):
+                mine += leaves.pop(d.__hash__(), [])
+                groups.pop(d.__hash__(), None)
+            elif d.is_op(ca.OP_EXP) and d.size2() == 1:
+                mine.append(d)
+        leaves[e.__hash__()] = mine
+        groups[e.__hash__()] = mine
+    return [g for g in groups.values() if len(g) > 1]
+
+
+def _batched_exp(f):
+    """``f`` with the ``exp`` of the factors of each Kronecker product evaluated as one
+    vector ``exp`` (one vectorised loop instead of one short loop per factor; the same
+    values, each ``exp`` of one number). Products are rewritten one at a time, earliest
+    first, so that a later product's factors are read from the rewritten graph."""
+    ins = f.mx_in()
+    outs = f.call(ins, True, False)
+    n_groups = len(_exp_groups(f))
+    for _ in range(n_groups):  # each pass rewrites one product; never more passes
+        groups = _exp_groups(ca.Function("probe", ins, outs))
+        if not groups:
+            break
+        group = groups[0]
+        sizes = np.cumsum([0] + [e.numel() for e in group]).tolist()
+        parts = ca.vertsplit(ca.exp(ca.vertcat(*[e.dep(0) for e in group])), sizes)
+        outs = ca.graph_substitute(outs, group, parts)
+    if not n_groups:
+        return f
+    return ca.Function(f.name(), ins, outs, f.name_in(), f.name_out())
+
+
 class InplaceKernel:
     """Many steps of a step Function in one C loop, weights updated in place.
 
@@ -946,6 +998,11 @@ class InplaceKernel:
                        if i != self.i_t and i not in {i for i, _ in self.state}]
         self.args = [i for i in range(step.n_in()) if i != self.i_t]  # call order
         self._split(names_in, names_out)
+        offsets, end = {}, 0  # each input's place in a call's buffer, on a cache line
+        for i in self.args:
+            offsets[i] = end
+            end += -(-self._shapes[i][0] * self._shapes[i][1] // 8) * 8
+        self._offsets = (offsets, end)
         self._lib = self._compile(flags, verbose)
         self.applied = np.zeros(len(self.weights), dtype=np.int64)
 
@@ -1046,6 +1103,10 @@ class InplaceKernel:
                                 post_exprs, names_in + [names_out[k] + "_new" for k in cut_keys],
                                 [names_out[k] for k in post])
         self.cut_keys = cut_keys
+        if self.mode == "fast":  # one vector exp per activation
+            self.pre, self.post = _batched_exp(self.pre), _batched_exp(self.post)
+            if self.pre_a is not None:
+                self.pre_a = _batched_exp(self.pre_a)
 
     @staticmethod
     def _deferrable(ins, news, rank1, post_exprs, others):
@@ -1335,7 +1396,9 @@ class InplaceKernel:
         return lib
 
     # -- numeric ----------------------------------------------------------------------
-    def _buffer(self, i, value):
+    def _fill(self, i, b, value):
+        """Copy ``value``, checked against the shape of input ``i``, into its buffer
+        ``b`` (column-major)."""
         shape = self._shapes[i]
         a = np.asarray(value, dtype=float)
         if a.size != shape[0] * shape[1]:
@@ -1347,35 +1410,51 @@ class InplaceKernel:
                                  f"have shape {shape}, got {a.shape}")
             a = a.reshape(shape)
         if a.ndim == 2 and 1 < shape[0] <= 8 and not a.flags.f_contiguous:
-            b = np.empty(shape[::-1])  # row by row: numpy's transposing copy of a wide
-            for r in range(shape[0]):  # matrix with few rows is several times slower
-                b[:, r] = a[r]
-            return b.T
-        return np.array(a, dtype=float, order="F", copy=True)
+            for r in range(shape[0]):  # row by row: numpy's transposing copy of a wide
+                b[r] = a[r]            # matrix with few rows is several times slower
+        else:
+            b[...] = a
 
     def _prepare(self, args, n_steps):
         """Buffers of one call: copies of the inputs (the kernel updates its state in
-        place), their addresses in the driver's order, the record and counter arrays."""
+        place), their addresses in the driver's order, the record and counter arrays.
+
+        The inputs and the records share one array, each part starting on a 64-byte
+        boundary (the fast helpers' vector loads and stores then never straddle two cache
+        lines), so that one address is looked up per call (``ndarray.ctypes`` costs
+        microseconds)."""
         if len(args) != len(self.args):
             raise ValueError(f"{self.step.name()} kernel takes {len(self.args)} inputs, "
                              f"got {len(args)}")
-        bufs = {i: self._buffer(i, v) for i, v in zip(self.args, args)}
-
-        def ptr(a):
-            return a.ctypes.data if a.size else None
-        x = [ptr(bufs[i]) for i, _ in self.state] or [None]
-        p = [ptr(bufs[i]) for i in self.consts] or [None]
-        rec = np.zeros((n_steps, self.n_rec))
+        offsets, end = self._offsets
+        arena = np.empty(end + n_steps * self.n_rec + 8)
+        base = arena.ctypes.data
+        first = (-base % 64) // 8
+        bufs, addr = {}, {}
+        for i, v in zip(self.args, args):
+            shape, at = self._shapes[i], first + offsets[i]
+            b = arena[at:at + shape[0] * shape[1]].reshape(shape[::-1]).T
+            self._fill(i, b, v)
+            bufs[i], addr[i] = b, (base + 8 * at if b.size else None)
+        x = [addr[i] for i, _ in self.state] or [None]
+        p = [addr[i] for i in self.consts] or [None]
+        rec = arena[first + end:first + end + n_steps * self.n_rec].reshape(n_steps,
+                                                                            self.n_rec)
+        rec[...] = 0.0
+        rec_addr = base + 8 * (first + end) if rec.size else None
         applied = np.zeros(max(len(self.weights), 1), dtype=np.int64)
-        return bufs, x, p, rec, applied
+        return bufs, x, p, (rec, rec_addr), applied
 
     def _outputs(self, bufs, rec):
+        """The step's outputs from the buffers of a call: copies (C order), so that no
+        output holds the call's buffers."""
         out, r = [None] * self.step.n_out(), 0
         for i, k in self.state:
-            out[k] = np.ascontiguousarray(bufs[i])
+            out[k] = np.array(bufs[i], order="C")
+        rec = rec[0]
         for k in self.records:
             nnz = self.step.nnz_out(k)
-            out[k] = np.ascontiguousarray(rec[:, r:r + nnz].T)
+            out[k] = np.array(rec[:, r:r + nnz].T, order="C")
             r += nnz
         return out
 
@@ -1396,7 +1475,7 @@ class InplaceKernel:
         bufs, x, p, rec, applied = self._prepare(args, n_steps)
         V = ctypes.c_void_p
         flag = self._run(n_steps, float(t0), self.h, (V * len(x))(*x), (V * len(p))(*p),
-                         rec.ctypes.data if rec.size else None, applied.ctypes.data)
+                         rec[1], applied.ctypes.data)
         if flag:
             raise RuntimeError(f"{self.step.name()} kernel failed (code {flag})")
         self.applied = applied[:len(self.weights)]
@@ -1429,7 +1508,7 @@ class InplaceKernel:
         V = ctypes.c_void_p
         xs = (V * sum(len(q[1]) for q in parts))(*[a for q in parts for a in q[1]])
         ps = (V * sum(len(q[2]) for q in parts))(*[a for q in parts for a in q[2]])
-        recs = (V * B)(*[q[3].ctypes.data if q[3].size else None for q in parts])
+        recs = (V * B)(*[q[3][1] for q in parts])
         applied = np.zeros((B, len(parts[0][4])), dtype=np.int64)
         flags = np.zeros(B, dtype=np.intc)
         self._run_batch(B, len(parts[0][1]), len(parts[0][2]), n_steps, float(t0), self.h,
