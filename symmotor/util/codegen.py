@@ -1003,6 +1003,10 @@ class InplaceKernel:
             offsets[i] = end
             end += -(-self._shapes[i][0] * self._shapes[i][1] // 8) * 8
         self._offsets = (offsets, end)
+        # what a call's outputs need, read once (each query of the Function costs microseconds)
+        self._n_out = step.n_out()
+        cols = np.cumsum([0] + [step.nnz_out(k) for k in self.records]).tolist()
+        self._rec_cols = [(k, (cols[j], cols[j + 1])) for j, k in enumerate(self.records)]
         self._lib = self._compile(flags, verbose)
         self.applied = np.zeros(len(self.weights), dtype=np.int64)
 
@@ -1448,14 +1452,11 @@ class InplaceKernel:
     def _outputs(self, bufs, rec):
         """The step's outputs from the buffers of a call: copies (C order), so that no
         output holds the call's buffers."""
-        out, r = [None] * self.step.n_out(), 0
+        out = [None] * self._n_out
         for i, k in self.state:
             out[k] = np.array(bufs[i], order="C")
-        rec = rec[0]
-        for k in self.records:
-            nnz = self.step.nnz_out(k)
-            out[k] = np.array(rec[:, r:r + nnz].T, order="C")
-            r += nnz
+        for k, (r0, r1) in self._rec_cols:
+            out[k] = np.array(rec[0][:, r0:r1].T, order="C")
         return out
 
     def __call__(self, *args, n_steps=None, t0=0.0):
