@@ -53,10 +53,10 @@ DIAG = {"x": slice(0, 2), "xd": slice(2, 4), "xdd": slice(4, 6), "xdd_hat": slic
         "u": slice(8, 10), "xdot": slice(10, 12)}
 N_DIAG = 12
 
-#: Rows of ``diag`` that are the inputs of the inverse nets (x, xdot, xd) and of the
-#: forward nets (x, xdot, u), in the nets' input order.
-_NET_INPUTS = tuple(np.r_[tuple(DIAG[k] for k in keys)]
-                    for keys in (("x", "xdot", "xd"), ("x", "xdot", "u")))
+#: Rows of ``diag`` that are the inputs of each module's inverse net (x, xdot, xd) and
+#: forward net (x, xdot, u), in the nets' input order.
+_NET_INPUTS = {kind: np.r_[tuple(DIAG[k] for k in keys)]
+               for kind, keys in (("id", ("x", "xdot", "xd")), ("fd", ("x", "xdot", "u")))}
 
 #: Learning and gating entries of the run-time hyper-parameter vector of the compiled
 #: step; the plant's field parameters follow them (:attr:`Controller.hyper_names`).
@@ -652,10 +652,13 @@ class Controller:
         if learn or gate:
             self.lam, self.sig2, self.z = (o.ravel() for o in out[1 + 2 * n:4 + 2 * n])
         diag = out[-1]
-        u_id, u_fd = (diag[rows].T for rows in _NET_INPUTS)  # (n_steps, n_in) each
-        for m in self.modules:   # inputs outside a network's domain: counted, not clipped
-            m.id.stats.record(m.id.grid, u_id)
-            m.fd.stats.record(m.fd.grid, u_fd)
+        for kind, rows in _NET_INPUTS.items():  # inputs outside a net's domain: counted,
+            u, masks = diag[rows].T, {}          # not clipped (once per distinct grid)
+            for m in self.modules:
+                net = getattr(m, kind)
+                if net.grid not in masks:
+                    masks[net.grid] = net.grid.outside(u)
+                net.stats.record(net.grid, u, mask=masks[net.grid])
         if self.ik is not None:  # the hand and the desired hand, each a point of its input
             self.ik.stats.record(self.ik.grid, np.vstack([diag[DIAG["x"]].T,
                                                           diag[DIAG["xd"]].T]))

@@ -231,7 +231,7 @@ class DomainStats:
     outside: int = 0
     worst: list = field(default_factory=list)
 
-    def record(self, grid, u):
+    def record(self, grid, u, mask=None):
         """Add the rows of ``u`` to the counts; keep the first few outside points.
 
         Parameters
@@ -240,8 +240,11 @@ class DomainStats:
             Domain to test against.
         u : array-like
             Inputs (N, n_in).
+        mask : array of bool, optional
+            ``grid.outside(u)``, when the caller has it already (nets that share a grid
+            and an input).
         """
-        mask = grid.outside(u)
+        mask = grid.outside(u) if mask is None else mask
         n_out = int(np.count_nonzero(mask))
         self.evaluated += len(mask)
         self.outside += n_out

@@ -1003,7 +1003,7 @@ class InplaceKernel:
             offsets[i] = end
             end += -(-self._shapes[i][0] * self._shapes[i][1] // 8) * 8
         self._offsets = (offsets, end)
-        # what a call's outputs need, read once (each query of the Function costs microseconds)
+        # what a call's outputs need, read once (a query of the Function costs microseconds)
         self._n_out = step.n_out()
         cols = np.cumsum([0] + [step.nnz_out(k) for k in self.records]).tolist()
         self._rec_cols = [(k, (cols[j], cols[j + 1])) for j, k in enumerate(self.records)]
