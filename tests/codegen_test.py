@@ -221,6 +221,55 @@ def test_fast_helpers_differ_from_the_reference_ones_only_in_the_product():
     assert "-ffinite-math-only" not in fast_flags and "-ffast-math" not in fast_flags
 
 
+def test_batched_exp_evaluates_each_activation_in_one_exp():
+    """The fast kernel's rewrite: the Gaussians of the factors of one Kronecker product
+    in one vector exp, the same values; a product whose factor reads another product's
+    activation is rewritten after it (from the rewritten graph), and exps that are not
+    factors of a Kronecker product are left alone."""
+    import casadi as ca
+    import numpy as np
+    from symmotor.util import codegen
+    u = ca.MX.sym("u", 3)
+
+    def gauss(x, n):
+        return ca.exp(-(x - ca.DM(np.linspace(0, 1, n))) ** 2)
+    g1 = ca.kron(ca.kron(gauss(u[0], 3), gauss(u[1], 4)), gauss(u[2], 2))
+    W = ca.DM(np.random.default_rng(0).standard_normal((2, 24)))
+    y = ca.mtimes(W, g1)  # a second activation of the first one's output
+    g2 = ca.kron(gauss(y[0], 3), gauss(y[1], 3))
+    f = ca.Function("acts", [u], [g1, g2, ca.exp(u)])
+    fb = codegen._batched_exp(f)
+
+    def exps(fn):
+        return sorted(fn.instruction_MX(q).numel() for q in range(fn.n_instructions())
+                      if fn.instruction_id(q) == ca.OP_EXP)
+    assert exps(f) == [2, 3, 3, 3, 3, 4]
+    assert exps(fb) == [3, 6, 9]  # u's own exp; one per activation
+    for x in ([0.1, 0.5, 0.9], [-2.0, 3.0, 0.0]):
+        for a, b in zip(f(x), fb(x)):
+            np.testing.assert_allclose(np.asarray(b), np.asarray(a), rtol=1e-15, atol=0)
+
+
+def test_kernel_buffers_are_aligned_copies():
+    """A call's inputs lie on 64-byte boundaries (the fast helpers' vector loads never
+    straddle two cache lines), the kernel never writes the caller's arrays, and the
+    outputs hold none of the call's buffers."""
+    import numpy as np
+    from symmotor.util import codegen
+    step = _deferrable_step(4)
+    k = codegen.InplaceKernel(step, 0.1, 3, mode="fast")
+    s0, W0 = np.array([0.2, 0.7]), np.random.default_rng(2).standard_normal((2, 20))
+    args = (s0, W0, np.array([0.3, -0.2]))
+    bufs, x, p, rec, _ = k._prepare(args, 3)
+    assert all(a % 64 == 0 for a in x + p + [rec[1]] if a is not None)
+    for o in k._outputs(bufs, rec):
+        assert o.flags.c_contiguous
+        assert not any(np.shares_memory(o, b) for b in [*bufs.values(), rec[0]])
+    W_before = W0.copy()
+    k(*args)
+    np.testing.assert_array_equal(W0, W_before)
+
+
 def _deferrable_step(nb):
     """A 2-row weight W with activation kron(a, b) of the state (a of 5 rows, b of
     ``nb``): the product W g feeds the state, the update W + rate c g^T is not read after

@@ -746,7 +746,7 @@ class Controller:
         """The move Function's outputs as float arrays; ``FloatingPointError`` when one
         leaves the finite range (NaN fails the comparison)."""
         out = [np.asarray(o, dtype=float) for o in out]
-        every = np.concatenate([o.ravel() for o in out])  # one reduction: ~5 us each
+        every = np.concatenate([o.ravel() for o in out])  # one reduction for all of them
         if every.size and not np.abs(every).max() <= _RANGE:
             raise FloatingPointError(self._divergence(goal, args, out))
         return out
