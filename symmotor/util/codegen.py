@@ -54,8 +54,8 @@ one multiply-add per add latency, because CasADi's summation order is kept.
 - the library is compiled with :data:`FAST_FLAGS` (reassociation, fused multiply-adds, no
   errno, and ``-fno-semantic-interposition``, so that calls between the generated
   functions of the shared library are direct and can be inlined, not made through its
-  procedure linkage table) plus ``-march`` of this machine when gcc accepts it (:func:`native_arch`; the
-  portable baseline otherwise).
+  procedure linkage table) plus ``-march`` of this machine when gcc accepts it
+  (:func:`native_arch`; the portable baseline otherwise).
 
 Results differ from the reference in the last bits; updates with ``c = 0`` are still
 skipped. The mode, flags and processor are part of the cache key.
@@ -1447,7 +1447,7 @@ class InplaceKernel:
         rec[...] = 0.0
         rec_addr = base + 8 * (first + end) if rec.size else None
         applied = np.zeros(max(len(self.weights), 1), dtype=np.int64)
-        return bufs, x, p, (rec, rec_addr), applied
+        return bufs, x, p, (rec, rec_addr), applied  # the records: array and address
 
     def _outputs(self, bufs, rec):
         """The step's outputs from the buffers of a call: copies (C order), so that no
@@ -1455,8 +1455,9 @@ class InplaceKernel:
         out = [None] * self._n_out
         for i, k in self.state:
             out[k] = np.array(bufs[i], order="C")
+        records, _ = rec  # the array and its address
         for k, (r0, r1) in self._rec_cols:
-            out[k] = np.array(rec[0][:, r0:r1].T, order="C")
+            out[k] = np.array(records[:, r0:r1].T, order="C")
         return out
 
     def __call__(self, *args, n_steps=None, t0=0.0):
