@@ -92,3 +92,22 @@ def test_bad_initial_responsibility_is_rejected():
         make("softmax", lam=[0.7, 0.7])
     with pytest.raises(ValueError, match="unknown gating"):
         make("nope")
+
+
+@pytest.mark.parametrize("start, goal, pattern", [
+    ((0.0, 0.35, 0.1), (0.0, 0.5), r"start must be a hand position \(x, y\), got shape \(3,\)"),
+    (START, [[0.0], [0.5]], None),  # a column is a point too
+    (START, (0.0, 0.7), r"\[0\.0, 0\.7\] is out of reach"),
+    ((np.nan, 0.35), (0.0, 0.5), r"x must be finite"),
+    (START, (0.0,), r"goal must be a hand position"),
+])
+def test_run_move_checks_start_and_goal(start, goal, pattern):
+    """The reach checks are cached per point; a bad point is named every time (a failed
+    check is never cached)."""
+    c = make()
+    for _ in range(2):
+        if pattern is None:
+            c.run_move(start, goal, learn=False, jit=False)
+        else:
+            with pytest.raises(ValueError, match=pattern):
+                c.run_move(start, goal, learn=False, jit=False)
