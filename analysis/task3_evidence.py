@@ -11,7 +11,8 @@ the first sets of task 3 reach by reach, printing per reach:
   averaged over the reach (the empty module predicts zero, so its error is the hand's
   squared acceleration);
 - ``e``: the per-module negative log-likelihood ``sq_i / (2 sig2_i) + log sig2_i`` of
-  :meth:`symmotor.control.gating.Bayes.evidence`, averaged over the reach;
+  :meth:`symmotor.control.gating.Bayes.evidence`
+  (:func:`~symmotor.control.gating.neg_log_likelihood`), averaged over the reach;
 - each module's filtered variance after the reach.
 
 Usage::
@@ -33,6 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from symmotor.control.gating import neg_log_likelihood  # noqa: E402
 from symmotor.recipes import single_module_task, thesis_task  # noqa: E402
 from symmotor.reproduce.report import Context  # noqa: E402
 from symmotor.reproduce.sections.gating import initial_z, strategy_for  # noqa: E402
@@ -58,7 +60,7 @@ def evidence_rows(ctx, strategy, n_sets):
         rows.append({"reach": k, "target": int(j), "lam1": (float(r["lam"][0, 0]),
                                                              float(r["lam"][-1, 0])),
                      "sq": [float(s.mean()) for s in sq],
-                     "e": [float((s / (2 * v) + np.log(v)).mean()) for s, v in zip(sq, sig2)],
+                     "e": [float(np.mean(neg_log_likelihood(s, v))) for s, v in zip(sq, sig2)],
                      "sig2": [float(v) for v in ctrl.sig2]})
     return rows
 

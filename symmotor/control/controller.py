@@ -735,11 +735,12 @@ class Controller:
                 lambda x, y: tuple(arm.ik(np.array([x, y]))))
             self._fns["reach"] = functools.lru_cache(maxsize=1024)(
                 lambda x, y: arm.check_reach(np.array([x, y])))
-        q0 = self._fns["ik"](*_point_key(start, "start"))
-        self._fns["reach"](*_point_key(goal, "goal"))
-        s0 = np.array(q0 + (0.0, 0.0))
+        start = _point_key(start, "start")
+        s0 = np.array(self._fns["ik"](*start) + (0.0, 0.0))
+        goal = _point_key(goal, "goal")
+        self._fns["reach"](*goal)
         Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
-        ends = np.concatenate([np.ravel(start), np.ravel(goal)])
+        ends = np.array(start + goal)
         return [s0, *W, *V, lam, sig2, z, ends, Wk, self.hyper(field, learn, gate, cue)]
 
     def _move_outputs(self, out, goal, args):

@@ -889,7 +889,7 @@ def _exp_groups(f):
     """The ``exp`` nodes of ``f`` that are factors of one Kronecker product, grouped by
     product (in factor order): the 1-D Gaussians of one RBF activation
     (:meth:`symmotor.networks.rbf.Grid.activations`)."""
-    leaves, groups = {}, {}
+    groups = {}  # outermost product so far -> its exp factors
     for q in range(f.n_instructions()):
         if f.instruction_id(q) != ca.OP_KRON:
             continue
@@ -897,12 +897,10 @@ def _exp_groups(f):
         mine = []
         for j in range(2):
             d = e.dep(j)
-            if d.is_op(ca.OP_KRON):
-                mine += leaves.pop(d.__hash__(), [])
-                groups.pop(d.__hash__(), None)
+            if d.is_op(ca.OP_KRON):  # an inner product: its factors become this one's
+                mine += groups.pop(d.__hash__(), [])
             elif d.is_op(ca.OP_EXP) and d.size2() == 1:
                 mine.append(d)
-        leaves[e.__hash__()] = mine
         groups[e.__hash__()] = mine
     return [g for g in groups.values() if len(g) > 1]
 
