@@ -5,7 +5,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -13,6 +12,7 @@ from hypothesis import given, settings, strategies as st
 
 from symmotor.cli import parse_plan
 from symmotor.reproduce.report import PlanError, Section
+from fault_points import start_paused, symmotor
 
 from symmotor.model.simulate import openloop_reaches, rms_error
 from symmotor.model.trajectory import targets
@@ -122,11 +122,10 @@ def test_out_naming_a_file_is_refused(tmp_path):
 
 @pytest.mark.slow
 def test_bench_out_naming_a_folder_is_refused_before_work(tmp_path):
-    t0 = time.time()
     proc = run_cli("bench", "--quick", "--out", str(tmp_path))
     assert proc.returncode == 2
-    assert "is a folder" in _one_error_line(proc)
-    assert time.time() - t0 < 30
+    assert proc.stderr.strip().splitlines() == [_one_error_line(proc)]  # no work began
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.slow
@@ -154,13 +153,9 @@ def _sigint_default():
 
 @pytest.mark.slow
 def test_ctrl_c_names_the_section_and_exits_130(tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "symmotor", "reproduce", "--only",
-                             "openloop", "--out", str(tmp_path / "out")],
-                            stderr=subprocess.PIPE, text=True, preexec_fn=_sigint_default)
-    for line in proc.stderr:
-        if "[openloop] start" in line:
-            break
-    time.sleep(0.3)
+    proc, _ = start_paused(symmotor("reproduce", "--only", "openloop", "--out",
+                                    tmp_path / "out"), "openloop: start",
+                           preexec_fn=_sigint_default)
     proc.send_signal(signal.SIGINT)
     err = proc.stderr.read()
     assert proc.wait(timeout=60) == 130, err
@@ -175,16 +170,10 @@ def test_ctrl_c_with_sections_side_by_side_names_them_and_exits_130(tmp_path, to
     """``--jobs 2``: a terminal's Ctrl-C (the whole process group) or a SIGINT to the
     main process alone stops both running sections, and the message names them."""
     import os
-    proc = subprocess.Popen([sys.executable, "-m", "symmotor", "reproduce", "--only",
-                             "openloop,ideal_responsibility", "--jobs", "2", "--out",
-                             str(tmp_path / "out")], stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, preexec_fn=_sigint_default)
-    started = set()
-    for line in proc.stderr:
-        started |= {n for n in ("openloop", "ideal_responsibility") if f"[{n}] start" in line}
-        if len(started) == 2:
-            break
-    time.sleep(0.3)
+    proc, _ = start_paused(symmotor("reproduce", "--only", "openloop,ideal_responsibility",
+                                    "--jobs", "2", "--out", tmp_path / "out"),
+                           ["openloop: start", "ideal_responsibility: start"],
+                           start_new_session=True, preexec_fn=_sigint_default)
     if to_group:
         os.killpg(proc.pid, signal.SIGINT)
     else:

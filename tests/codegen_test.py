@@ -113,9 +113,9 @@ def test_two_processes_compile_the_same_function_at_once(tmp_path):
     procs = [subprocess.Popen([sys.executable, "-c", SCRIPT, "4.0", str(gate), str(i)],
                               env=_env(cache), stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for i in range(2)]
-    t0 = time.time()
+    deadline = time.monotonic() + 300   # a guard against a hang, never the verdict
     while not all(Path(f"{gate}.{i}").exists() for i in range(2)):
-        assert time.time() - t0 < 60 and all(p.poll() is None for p in procs)
+        assert all(p.poll() is None for p in procs) and time.monotonic() < deadline
         time.sleep(0.01)
     gate.touch()
     outs = [p.communicate(timeout=120) for p in procs]

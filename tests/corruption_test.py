@@ -1,15 +1,15 @@
 """Fault injection on the files a run keeps: a damaged checkpoint or model is reported by
 path, set aside (``.bad``) and retrained to the same numbers; ``symmotor reproduce`` killed
-(SIGKILL) at random points of a task and rerun ends with the results of an uninterrupted
+(SIGKILL) at random events of a task and rerun ends with the results of an uninterrupted
 run, the domain statistics included."""
 import json
 import os
 import random
+import re
 import shutil
 import signal
 import subprocess
 import sys
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -22,6 +22,7 @@ from symmotor.model.params import MoveParams
 from symmotor.networks.kinematics import load_or_train, quick_params
 from symmotor.util.io import write_checked_npz
 from symmotor.recipes import empty_module
+from fault_points import events_of, start_paused, symmotor
 from leaves import numeric_leaves
 
 SEED = int(os.environ.get("SYMMOTOR_FAULT_SEED", "20240612"))
@@ -155,69 +156,61 @@ def test_damaged_model_is_set_aside_and_retrained(tmp_path, capsys, name, damage
 
 # -- SIGKILL and rerun -------------------------------------------------------------------
 
-def reproduce(out):
-    return subprocess.Popen([sys.executable, "-m", "symmotor", "reproduce", "--quick",
-                             "--only", "task1", "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+def reproduce_cmd(out):
+    return symmotor("reproduce", "--quick", "--only", "task1", "--out", out)
 
 
 @pytest.fixture(scope="module")
 def uninterrupted(tmp_path_factory):
-    """The numeric results of an uninterrupted run, and the seconds from the start of
-    its section to its exit."""
+    """The numeric results of an uninterrupted run, and its events (unique names only, so
+    that a rerun that resumes pauses where it is meant to)."""
     out = tmp_path_factory.mktemp("reference")
-    run = reproduce(out)
-    started = None
-    for line in run.stderr:
-        if started is None and "[task1] start" in line:
-            started = time.monotonic()
-    assert run.wait(timeout=300) == 0 and started is not None
-    work = time.monotonic() - started
+    events = events_of(reproduce_cmd(out))
     leaves = numeric_leaves(json.loads((out / "results.json").read_text()))
     assert any(k[:2] == ("task1", "outside_domain") for k in leaves)
-    return leaves, work
+    return leaves, [e for e in events if events.count(e) == 1]
 
 
-def _kill_after(out, delay, first_checkpoint=False):
-    """Start a run, wait for the start of its section (and its first task checkpoint if
-    asked), then ``delay`` s, and SIGKILL it; True if it was killed (not finished)."""
-    victim = reproduce(out)
-    for line in victim.stderr:
-        if "[task1] start" in line:
-            break
-    while first_checkpoint and not list(out.glob("checkpoints/task1-*.npz")):
-        if victim.poll() is not None:
-            break
-        time.sleep(0.02)
-    time.sleep(delay)
+def _kill_at(out, point):
+    """Start a run, SIGKILL it once it has paused at the event ``point``."""
+    victim, _ = start_paused(reproduce_cmd(out), point)
     victim.send_signal(signal.SIGKILL)
-    code = victim.wait(timeout=60)
+    assert victim.wait(timeout=60) == -signal.SIGKILL
     victim.stderr.close()
-    return code == -signal.SIGKILL
 
 
 def _finish_and_compare(out, expected):
-    rerun = reproduce(out)
-    _, err = rerun.communicate(timeout=300)
-    assert rerun.returncode == 0, err
+    rerun = subprocess.run(reproduce_cmd(out), stdout=subprocess.DEVNULL,
+                           stderr=subprocess.PIPE, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr
+    err = rerun.stderr
     assert "damaged" not in err and "Traceback" not in err, err   # a kill damages nothing
     final = numeric_leaves(json.loads((out / "results.json").read_text()))
     assert final == expected
 
 
 def test_sigkill_during_training_then_rerun(tmp_path, uninterrupted):
-    expected, _ = uninterrupted
-    delay = random.Random(SEED).uniform(0.0, 0.5)   # a set of eight takes ~1 s here
-    assert _kill_after(tmp_path, delay, first_checkpoint=True), \
-        f"finished before the kill ({delay} s)"
+    expected, events = uninterrupted
+    sets = [e for e in events if " of task1 written" in e]   # a set checkpointed
+    assert len(sets) >= 2
+    point = random.Random(SEED).choice(sets[:-1])             # more sets to come
+    _kill_at(tmp_path, point)
+    done = sorted(tmp_path.glob("checkpoints/task1-*.npz"))
+    assert done and not (tmp_path / "results.json").exists()
     _finish_and_compare(tmp_path, expected)
 
 
 @pytest.mark.slow
 def test_sigkill_at_random_points_then_rerun(tmp_path, uninterrupted):
-    expected, work = uninterrupted
-    rng = random.Random(SEED + 1)
-    # kinematic nets, task training, validation, figures and results, in one folder
-    for delay in sorted(rng.uniform(0.0, work) for _ in range(2)):
-        _kill_after(tmp_path, delay)
+    expected, events = uninterrupted
+    # Kinematic nets, task training, validation, figures and results, in one folder; the
+    # second run resumes from what the first left and is killed at a later event. A
+    # resumed block counts its progress from the set it resumes at, so the progress steps
+    # of the blocks ("task1 2/2") are left out (their "set K of task1 written" stay).
+    blocks = {e.split(" of ")[1].removesuffix(" written") for e in events
+              if re.fullmatch(r"task1: set \d+ of .+ written", e)}
+    inside = [e for e in events if e != "task1: result written"
+              and not any(re.fullmatch(rf"task1: {re.escape(b)} \d+/\d+", e) for b in blocks)]
+    for i in sorted(random.Random(SEED + 1).sample(range(len(inside)), 2)):
+        _kill_at(tmp_path, inside[i])
     _finish_and_compare(tmp_path, expected)

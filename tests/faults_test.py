@@ -1,45 +1,56 @@
-"""Fault injection: ``symmotor reproduce`` killed (SIGKILL) at a random point of its second
+"""Fault injection: ``symmotor reproduce`` killed (SIGKILL) at a random event of its second
 section keeps the first section's results, and a rerun ends with the results of an
 uninterrupted run; with sections side by side (``--jobs 2``) the killed run's workers die
-with it and a rerun ends the same."""
+with it and a rerun ends the same. The kill points are events of the work
+(:mod:`symmotor.util.events`), drawn from an uninterrupted run's list, never delays."""
 import json
-import pytest
 import os
 import random
 import signal
 import subprocess
 import sys
 import time
+
+import pytest
+from fault_points import events_of, start_paused, symmotor
 from leaves import numeric_leaves
 
 SECTIONS = "openloop,ideal_responsibility"
 SEED = int(os.environ.get("SYMMOTOR_FAULT_SEED", "20240611"))
 
 
-def reproduce(out, jobs=1, **kw):
-    return subprocess.Popen([sys.executable, "-m", "symmotor", "reproduce", "--quick",
-                             "--only", SECTIONS, "--out", str(out), "--jobs", str(jobs)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            **kw)
+def reproduce_cmd(out, jobs=1):
+    return symmotor("reproduce", "--quick", "--only", SECTIONS, "--out", out, "--jobs", jobs)
+
+
+def reproduce(out, jobs=1):
+    return subprocess.Popen(reproduce_cmd(out, jobs), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def inside(events, name):
+    """The events of section ``name`` from its start to before its result is written."""
+    return [e for e in events if e.startswith(f"{name}: ") and e != f"{name}: result written"]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted run: its events and results."""
+    out = tmp_path_factory.mktemp("reference")
+    events = events_of(reproduce_cmd(out))
+    return events, json.loads((out / "results.json").read_text())
 
 
 @pytest.mark.slow
-def test_sigkill_during_second_section_then_rerun(tmp_path):
-    reference = reproduce(tmp_path / "reference")
-    assert reference.wait(timeout=120) == 0, reference.stderr.read()
-    expected = json.loads((tmp_path / "reference" / "results.json").read_text())
-
+def test_sigkill_during_second_section_then_rerun(tmp_path, reference):
+    events, expected = reference
+    point = random.Random(SEED).choice(inside(events, "ideal_responsibility"))
     out = tmp_path / "out"
-    delay = random.Random(SEED).uniform(0.0, 1.2)  # the section takes ~2 s
-    victim = reproduce(out)
-    for line in victim.stderr:
-        if "[ideal_responsibility] start" in line:
-            break
-    time.sleep(delay)
+    victim, _ = start_paused(reproduce_cmd(out), point)
     victim.send_signal(signal.SIGKILL)
-    assert victim.wait(timeout=60) == -signal.SIGKILL, f"finished before the kill ({delay} s)"
+    assert victim.wait(timeout=60) == -signal.SIGKILL
     survived = json.loads((out / "results.json").read_text())  # never half-written
-    assert "openloop" in survived
+    assert list(survived) == ["openloop"], point
     assert numeric_leaves(survived["openloop"]) == numeric_leaves(expected["openloop"])
 
     rerun = reproduce(out)
@@ -70,30 +81,19 @@ def _processes_writing(out):
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers die with the "
                     "parent on Linux only")
-def test_sigkill_during_side_by_side_sections_then_rerun(tmp_path):
-    reference = reproduce(tmp_path / "reference")
-    assert reference.wait(timeout=120) == 0, reference.stderr.read()
-    expected = json.loads((tmp_path / "reference" / "results.json").read_text())
-
+def test_sigkill_during_side_by_side_sections_then_rerun(tmp_path, reference):
+    events, expected = reference
+    rng = random.Random(SEED + 1)
+    points = [rng.choice(inside(events, name)) for name in SECTIONS.split(",")]
     out = tmp_path / "out"
-    delay = random.Random(SEED + 1).uniform(0.0, 1.2)
-    victim = reproduce(out, jobs=2)
-    started = set()
-    for line in victim.stderr:
-        started |= {name for name in SECTIONS.split(",") if f"[{name}] start" in line}
-        if len(started) == 2:
-            break
-    time.sleep(delay)
+    victim, _ = start_paused(reproduce_cmd(out, jobs=2), points)  # both workers paused
     victim.send_signal(signal.SIGKILL)
     assert victim.wait(timeout=60) == -signal.SIGKILL
-    deadline = time.time() + 2  # the sections alone take longer
-    while _processes_writing(out) and time.time() < deadline:
+    deadline = time.monotonic() + 60  # a guard: the workers die at once
+    while _processes_writing(out) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert _processes_writing(out) == []  # no worker outlives the killed run
-    survived = json.loads((out / "results.json").read_text()) if (
-        out / "results.json").exists() else {}
-    for name, res in survived.items():  # whatever finished is complete
-        assert numeric_leaves(res) == numeric_leaves(expected[name])
+    assert not (out / "results.json").exists(), points  # both were stopped inside
 
     rerun = reproduce(out, jobs=2)
     assert rerun.wait(timeout=120) == 0, rerun.stderr.read()
@@ -112,18 +112,18 @@ def test_a_worker_dies_with_its_parent(tmp_path):
         "pid = os.fork()\n"
         "if pid == 0:\n"
         "    _die_with_parent()\n"
-        "    time.sleep(60)\n"
+        "    print('armed', os.getpid(), flush=True)\n"
+        "    time.sleep(600)\n"
         "    os._exit(0)\n"
-        "print(pid, flush=True)\n"
-        "time.sleep(60)\n")
+        "time.sleep(600)\n")
     parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-    child = int(parent.stdout.readline())
-    time.sleep(0.5)  # the child has set its death signal
-    assert _running(child)
+    word, child = parent.stdout.readline().split()  # the child has set its death signal
+    child = int(child)
+    assert word == "armed" and _running(child)
     parent.kill()
     parent.wait()
-    deadline = time.time() + 5
-    while _running(child) and time.time() < deadline:
+    deadline = time.monotonic() + 60  # a guard: the kernel kills the child at once
+    while _running(child) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not _running(child)
 

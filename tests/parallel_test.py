@@ -20,28 +20,39 @@ def test_threads_follow_the_environment(monkeypatch):
 
 def test_thread_map_keeps_order_and_runs_side_by_side(monkeypatch):
     monkeypatch.setenv("SYMMOTOR_THREADS", "2")
-    names = []
+    names, done = [], []
+    met = threading.Barrier(2, timeout=120)   # the timeout is a guard against a hang
 
-    def slow(x):
+    def meet(x):
         names.append(threading.current_thread().name)
-        time.sleep(0.05 * (3 - x))  # the first item finishes last
+        if x < 2:
+            met.wait()                        # items 0 and 1 run at the same time
+        if x == 0:
+            while 1 not in done:              # the first item finishes after the second
+                time.sleep(0.001)
+        done.append(x)
         return 10 * x
-    assert parallel.thread_map(slow, range(3)) == [0, 10, 20]
-    assert len(set(names)) == 2
+    assert parallel.thread_map(meet, range(3)) == [0, 10, 20]
+    assert len(set(names)) == 2 and done.index(1) < done.index(0)
     monkeypatch.setenv("SYMMOTOR_THREADS", "1")
     names.clear()
-    assert parallel.thread_map(slow, range(3)) == [0, 10, 20]
+
+    def plain(x):
+        names.append(threading.current_thread().name)
+        return 10 * x
+    assert parallel.thread_map(plain, range(3)) == [0, 10, 20]
     assert set(names) == {threading.current_thread().name}
 
 
 def test_thread_map_raises_the_first_error_after_all_finished(monkeypatch):
     monkeypatch.setenv("SYMMOTOR_THREADS", "2")
-    done = []
+    done, failed = [], threading.Event()
 
     def work(x):
         if x == 0:
+            failed.set()
             raise ValueError("item 0 failed")
-        time.sleep(0.05)
+        assert failed.wait(timeout=120)       # these finish after the failure
         done.append(x)
     with pytest.raises(ValueError, match="item 0 failed"):
         parallel.thread_map(work, range(3))

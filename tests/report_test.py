@@ -55,30 +55,53 @@ def test_only_keeps_other_sections_and_report_is_merged(tmp_path):
     assert md.index("## Title a") < md.index("## Title b")
 
 
-def test_report_ends_with_the_wall_and_cpu_time_of_each_section(tmp_path):
+class Clocks:
+    """Wall and CPU clocks that advance only when a section says so: the times a report
+    states are checked exactly, whatever the machine's speed."""
+
+    def __init__(self):
+        self.wall, self.cpu = 1000.0, 50.0
+
+    def spend(self, wall, cpu):
+        self.wall += wall
+        self.cpu += cpu
+
+
+def test_report_ends_with_the_wall_and_cpu_time_of_each_section(tmp_path, monkeypatch):
     import time
+    from types import SimpleNamespace
+    clocks = Clocks()
+    monkeypatch.setattr(report, "time", SimpleNamespace(time=lambda: clocks.wall,
+                                                        strftime=time.strftime))
+    monkeypatch.setattr(report, "_cpu_time", lambda: clocks.cpu)
 
-    def slow(ctx):
-        time.sleep(0.2)
+    def waits(ctx):      # 2 s waiting
+        clocks.spend(wall=2.0, cpu=0.25)
         return {}
 
-    def busy(ctx):
-        t = time.process_time()
-        while time.process_time() - t < 0.3:
-            pass
+    def busy(ctx):       # 3 s on 1.5 cores
+        clocks.spend(wall=3.0, cpu=4.5)
         return {}
-    reg = registry(a=slow, b=busy)
+    reg = registry(a=waits, b=busy)
     run_sections(["a", "b"], tmp_path, registry=reg)
     _, parts, md = load(tmp_path)
-    assert parts["a"]["wall_s"] >= 0.2 > parts["a"]["cpu_s"]
-    assert parts["b"]["cpu_s"] >= 0.25  # os.times ticks are 10 ms
+    assert (parts["a"]["wall_s"], parts["a"]["cpu_s"]) == (2.0, 0.25)
+    assert (parts["b"]["wall_s"], parts["b"]["cpu_s"]) == (3.0, 4.5)
     table = md[md.index("## Wall time per section"):]
     rows = [line.split("|")[1:5] for line in table.splitlines() if line.startswith("| ")]
-    assert [r[0].strip() for r in rows] == ["section", "a", "b", "all of the above"]
-    walls, cpus, ratio = ([float(r[i]) for r in rows[1:]] for i in (1, 2, 3))
-    assert walls[2] == pytest.approx(walls[0] + walls[1], abs=0.11) and walls[0] >= 0.2
-    assert cpus[1] >= 0.25 > 0.2 > cpus[0] and ratio[0] < 0.5
-    assert ratio[1] == pytest.approx(parts["b"]["cpu_s"] / parts["b"]["wall_s"], abs=0.006)
+    assert [[c.strip() for c in r] for r in rows] == [
+        ["section", "wall time [s]", "CPU time [s]", "CPU / wall"],
+        ["a", "2.0", "0.2", "0.12"], ["b", "3.0", "4.5", "1.50"],
+        ["all of the above", "5.0", "4.8", "0.95"]]
+
+
+def test_the_cpu_clock_counts_this_process_and_its_waited_children():
+    """``_cpu_time`` is the clock of the report's CPU column: it grows by the CPU a child
+    used once the child has been waited for."""
+    before = report._cpu_time()
+    subprocess.run([sys.executable, "-c", "sum(i * i for i in range(3_000_000))"],
+                   check=True)
+    assert report._cpu_time() > before
 
 
 def test_failure_is_recorded_and_the_rest_still_runs(tmp_path):
@@ -206,10 +229,17 @@ def test_concurrent_runs_on_one_folder_lose_nothing(tmp_path):
 
 
 # -- sections side by side (jobs > 1) ------------------------------------------------------
-def _sleep_then(value, seconds=0.6):
+def _together(value, folder, n):
+    """A section that returns only once ``n`` sections like it are running at once (each
+    leaves a file in ``folder``); it fails after a generous guard if they never are."""
     def run(ctx):
         import time
-        time.sleep(seconds)
+        (folder / ctx.current).touch()
+        deadline = time.monotonic() + 120
+        while len(list(folder.iterdir())) < n:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"only {sorted(p.name for p in folder.iterdir())} ran")
+            time.sleep(0.01)
         ctx.note(f"pid {os.getpid()}")
         return {"value": value, "pid": os.getpid()}
     return run
@@ -220,17 +250,15 @@ def _die(ctx):
 
 
 def test_jobs_run_sections_side_by_side_with_the_serial_results(tmp_path):
-    import time
-    reg = registry(a=_sleep_then(1.0), b=_sleep_then(2.0), c=_sleep_then(3.0),
-                   d=_ok(4.0))
-    t0 = time.time()
-    serial, _ = run_sections(list(reg), tmp_path / "serial", registry=reg)
-    t_serial = time.time() - t0
-    t0 = time.time()
+    folder = tmp_path / "running"
+    folder.mkdir()
+    reg = registry(a=_together(1.0, folder, 3), b=_together(2.0, folder, 3),
+                   c=_together(3.0, folder, 3), d=_ok(4.0))
     both, text = run_sections(list(reg), tmp_path / "par", registry=reg, jobs=3)
-    t_par = time.time() - t0
-    assert t_par < t_serial - 0.9  # a, b, c overlap
-    assert list(both) == ["a", "b", "c", "d"] and json.loads(text) == both
+    assert list(both) == ["a", "b", "c", "d"] and json.loads(text) == both  # a, b, c met
+    serial, _ = run_sections(list(reg), tmp_path / "serial", registry=registry(
+        a=_together(1.0, folder, 3), b=_together(2.0, folder, 3),
+        c=_together(3.0, folder, 3), d=_ok(4.0)))   # the files are there: no waiting
     assert [both[n]["value"] for n in reg] == [serial[n]["value"] for n in reg]
     assert len({both[n]["pid"] for n in "abc"}) == 3 and os.getpid() not in \
         {both[n]["pid"] for n in "abc"}
@@ -238,6 +266,22 @@ def test_jobs_run_sections_side_by_side_with_the_serial_results(tmp_path):
     assert [parts[n]["jobs"] for n in reg] == [3] * 4
     assert "Sections ran up to 3 at a time" in md
     assert "Sections ran up to" not in load(tmp_path / "serial")[2]
+
+
+def test_jobs_side_by_side_is_not_serial(tmp_path):
+    """The check above could fail: a section that needs another running beside it fails
+    when the sections run one at a time."""
+    folder = tmp_path / "running"
+    folder.mkdir()
+
+    def alone(ctx):
+        (folder / ctx.current).touch()
+        if len(list(folder.iterdir())) < 2:
+            raise RuntimeError("ran alone")
+        return {}
+    with pytest.raises(SectionFailed):
+        run_sections(["a", "b"], tmp_path / "out", registry=registry(a=alone, b=alone))
+    assert load(tmp_path / "out")[0]["a"]["error"] == "ran alone"
 
 
 def test_jobs_record_failures_and_dead_workers_and_run_the_rest(tmp_path):
@@ -260,20 +304,30 @@ def test_jobs_must_be_a_positive_integer(tmp_path):
 
 def test_jobs_start_a_section_after_the_sections_it_reuses(tmp_path):
     """``after``: b reuses what a trains, so the free slot takes c (registered later)
-    first, and b starts only once a has finished."""
+    first, and b starts only once a has finished: a ends only after c has started, and b
+    finds a's result on disk when it starts."""
     import time
+    flags = tmp_path / "flags"
+    flags.mkdir()
 
-    def timed(seconds):
-        def run(ctx):
-            t0 = time.time()
-            time.sleep(seconds)
-            return {"start": t0, "end": time.time()}
-        return run
-    reg = {"a": Section("a", timed(0.8), "A", 0), "b": Section("b", timed(0.1), "B", 1,
-                                                               after=("a",)),
-           "c": Section("c", timed(0.3), "C", 2)}
-    res, _ = run_sections(["a", "b", "c"], tmp_path, registry=reg, jobs=2)
-    assert res["c"]["start"] < res["a"]["end"] <= res["b"]["start"]
+    def a(ctx):
+        deadline = time.monotonic() + 120   # a guard, never the verdict
+        while not (flags / "c").exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return {"saw_c": (flags / "c").exists()}
+
+    def b(ctx):
+        done = json.loads((ctx.out / "results.json").read_text()) if (
+            ctx.out / "results.json").exists() else {}
+        return {"a_done": "a" in done}
+
+    def c(ctx):
+        (flags / "c").touch()
+        return {}
+    reg = {"a": Section("a", a, "A", 0), "b": Section("b", b, "B", 1, after=("a",)),
+           "c": Section("c", c, "C", 2)}
+    res, _ = run_sections(["a", "b", "c"], tmp_path / "out", registry=reg, jobs=2)
+    assert res["a"]["saw_c"] and res["b"]["a_done"]
     assert list(res) == ["a", "b", "c"]
     alone, _ = run_sections(["b"], tmp_path / "alone", registry=reg, jobs=2)  # a not run
-    assert set(alone) == {"b"}
+    assert set(alone) == {"b"} and not alone["b"]["a_done"]

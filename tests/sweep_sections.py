@@ -1,10 +1,12 @@
 """A test-only reproduce section for the sweep tests: ``sweep_demo``, cheap and
-deterministic, with ``--set sweep_demo.*`` options (``scale``, ``sleep`` seconds,
-``fail``). Sweep workers import it by name (``--import sweep_sections``), so this folder
+deterministic, with ``--set sweep_demo.*`` options (``scale``, ``fail`` at that scale,
+``hold`` at that scale). Sweep workers import it by name (``--import sweep_sections``), so this folder
 must be on their ``PYTHONPATH``.
 
 Each attempt leaves a marker ``started.<pid>.<ns>`` in the job's folder, so a test can
-tell which worker runs a job and how often it ran.
+tell which worker runs a job and how often it ran. With ``hold=S`` the first attempt of
+the job at seed 0 and scale S leaves ``holding.<pid>`` and waits until its worker is killed
+(a fault injected at an event, not after a delay); a later attempt runs through.
 """
 import math
 import os
@@ -20,9 +22,15 @@ def _number(key, value):
 
 def sweep_demo(ctx):
     """value = scale * (seed + 1), a nested dict, a short list, strings and a bool."""
+    first = not list(ctx.out.glob("started.*"))
     (ctx.out / f"started.{os.getpid()}.{time.time_ns()}").touch()
     scale = float(ctx.options.get("sweep_demo.scale", 1))
-    time.sleep(float(ctx.options.get("sweep_demo.sleep", 0)))
+    if first and ctx.seed == 0 and float(ctx.options.get("sweep_demo.hold", "nan")) == scale:
+        (ctx.out / f"holding.{os.getpid()}").touch()
+        deadline = time.monotonic() + 600   # a guard against a test that never kills
+        while time.monotonic() < deadline:
+            time.sleep(0.1)
+        raise RuntimeError("held for 600 s and not killed")
     if float(ctx.options.get("sweep_demo.fail", 0)) == scale:
         raise RuntimeError(f"demo failure at scale {scale:g}")
     value = scale * (ctx.seed + 1)

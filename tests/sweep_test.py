@@ -70,7 +70,7 @@ def test_parse_grid_refuses_bad_items():
 
 def test_parse_sweep_checks_every_grid_value_before_running():
     plan = sweep.parse_sweep("sweep_demo", "0-1", ["sweep_demo.scale=1,2"],
-                             {"sweep_demo.sleep": "0"})
+                             {"sweep_demo.hold": "0"})
     assert plan.sections == ("sweep_demo",) and plan.seeds == (0, 1)
     assert plan.points() == [{"sweep_demo.scale": "1"}, {"sweep_demo.scale": "2"}]
     with pytest.raises(PlanError, match=r"--grid sweep_demo.scale=1,x: key 'sweep_demo.scale' "
@@ -222,9 +222,9 @@ def test_sweep_on_a_local_cluster_then_rerun_and_report(tmp_path):
     out = tmp_path / "sw"
     args = ["sweep", "openloop,sweep_demo", "--import", "sweep_sections", "--seeds", "0-1",
             "--grid", "sweep_demo.scale=1,2", "--workers", "2", "--out", str(out), "--json"]
-    t0 = time.time()
+    t0 = time.monotonic()
     proc = run_cli(*args)
-    wall = time.time() - t0
+    wall = time.monotonic() - t0   # printed below for the reader, never asserted
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert (summary["jobs"], summary["ran"], summary["ok"], summary["skipped"],
@@ -291,8 +291,8 @@ def scheduler_and_workers(tmp_path, n=2):
                 [*dask, "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                  "--scheduler-file", str(sched_file)], stdout=log, stderr=subprocess.STDOUT,
                 env=_env()))
-            deadline = time.time() + 60
-            while not sched_file.exists() and time.time() < deadline:
+            deadline = time.monotonic() + 300   # a guard against a hang
+            while not sched_file.exists() and time.monotonic() < deadline:
                 time.sleep(0.2)
             assert sched_file.exists(), (tmp_path / "scheduler.log").read_text()
             for i in range(n):
@@ -354,22 +354,22 @@ def test_a_killed_worker_has_its_job_rerun(tmp_path, monkeypatch):
     from dask.distributed import Client, LocalCluster
     monkeypatch.setenv("PYTHONPATH", _env()["PYTHONPATH"])
     plan = sweep.parse_sweep("sweep_demo", "0-1", ["sweep_demo.scale=1,2"],
-                             {"sweep_demo.sleep": "3"}, imports=["sweep_sections"])
+                             {"sweep_demo.hold": "2"}, imports=["sweep_sections"])
     out = tmp_path / "sw"
     killed = {}
 
     def killer(client):
+        """Kill the worker that holds a job (it waits inside the job until killed)."""
         pids = set(client.run(os.getpid).values())
-        deadline = time.time() + 90
-        while time.time() < deadline and not killed:
-            for job in (out / "jobs").glob("*") if (out / "jobs").exists() else ():
-                for pid, _ in markers(job):
-                    if pid in pids:
-                        time.sleep(0.5)  # well inside the 3 s sleep
-                        os.kill(pid, signal.SIGKILL)
-                        killed.update(pid=pid, job=job)
-                        return
-            time.sleep(0.1)
+        deadline = time.monotonic() + 300   # a guard: the job is held until killed
+        while time.monotonic() < deadline:
+            for mark in (out / "jobs").glob("*/holding.*") if (out / "jobs").exists() else ():
+                pid = int(mark.name.split(".")[1])
+                if pid in pids:   # else: checked below, as nothing was killed
+                    os.kill(pid, signal.SIGKILL)
+                    killed.update(pid=pid, job=mark.parent)
+                return
+            time.sleep(0.05)
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None, host="127.0.0.1") as cluster, \
@@ -377,8 +377,8 @@ def test_a_killed_worker_has_its_job_rerun(tmp_path, monkeypatch):
         t = threading.Thread(target=killer, args=(client,), daemon=True)
         t.start()
         summary = sweep.run_sweep(plan, out, client=client, progress=False)
-        t.join(5)
-        assert killed, "no job was seen running"
+        t.join(60)
+        assert killed, "no job was held"
         assert (summary["ok"], summary["failed"], summary["ran"]) == (4, 0, 4), summary
         attempts = markers(killed["job"])
         assert len(attempts) == 2 and attempts[0][0] == killed["pid"] != attempts[1][0]

@@ -57,6 +57,7 @@ from symmotor.model.params import TargetParams
 from symmotor.model.simulate import rms_error
 from symmotor.networks.rbf import DomainStats
 from symmotor.util.codegen import kernel_mode
+from symmotor.util.events import event
 from symmotor.util.io import file_lock
 
 __all__ = ["train", "validate", "fingerprint", "perpendicular_error"]
@@ -183,6 +184,7 @@ def _train_block(ctrl, block, path, fp, progress, budget, on_set=None):
         if path is not None:
             ctrl.state.save(path, history=hist, block=block.describe(), fingerprint=fp,
                             domain_stats=_domain_stats(ctrl))
+        event(f"set {k + 1} of {block.name} {'trained' if path is None else 'written'}")
         if on_set is not None:
             on_set(ctrl, block, k)
     return hist, len(sets)
@@ -220,7 +222,9 @@ def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after
     Notes
     -----
     The modules' domain statistics (``net.stats``) are reset at the start and then count
-    this run's reaches (restored from checkpoints on resume or load).
+    this run's reaches (restored from checkpoints on resume or load). Every set trained is
+    an event ``set K of BLOCK written`` (``trained`` without checkpoints) of
+    :mod:`symmotor.util.events`.
     """
     single = isinstance(protocol, Block)
     blocks = (protocol,) if single else Protocol(getattr(protocol, "blocks", protocol)).blocks

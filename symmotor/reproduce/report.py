@@ -42,6 +42,7 @@ import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from symmotor.util.events import event, scope
 from symmotor.util.io import file_lock, json_default, write_atomic
 
 __all__ = ["section", "SECTIONS", "Section", "OPTIONS", "option", "PlanError",
@@ -289,14 +290,17 @@ class Context:
         fig.savefig(path, dpi=110, bbox_inches="tight")
         plt.close(fig)
         self.figures.append((self.current, path.relative_to(self.out).as_posix(), caption))
+        event(f"figure {name} written")
         return path
 
     def progress(self, iterable, total=None, label=""):
-        """Yield from ``iterable``, printing a progress line to stderr every ~2 s."""
+        """Yield from ``iterable``, printing a progress line to stderr every ~2 s; each
+        item done is an event ``LABEL I/TOTAL`` (:mod:`symmotor.util.events`)."""
         total = total if total is not None else len(iterable)
         t0 = last = time.time()
         for i, item in enumerate(iterable):
             yield item
+            event(f"{label} {i + 1}/{total}")
             now = time.time()
             if now - last > 2 or i + 1 == total:
                 last = now
@@ -614,12 +618,22 @@ def _cpu_time():
 
 
 def _run_one(ctx, sec, options, registry, interrupted, failures):
-    """Run section ``sec`` and merge its result (or error record) into ``ctx.out``."""
+    """Run section ``sec`` and merge its result (or error record) into ``ctx.out``; its
+    events (:mod:`symmotor.util.events`) are named ``SECTION: ...``, from ``start`` to
+    ``result written``."""
+    with scope(sec.name):
+        merged = _run_scoped(ctx, sec, options, registry, interrupted, failures)
+        event("result written")
+    return merged
+
+
+def _run_scoped(ctx, sec, options, registry, interrupted, failures):
     name = sec.name
     own = {k: v for k, v in options.items() if any(_matches(p, k) for p in sec.options)}
     ctx.current, t0, c0, tb = name, time.time(), _cpu_time(), None
     ctx.log("start")
     try:
+        event("start")
         res = sec.func(ctx)
         if not isinstance(res, dict):
             raise TypeError(f"section returned {type(res).__name__}, not a dict")

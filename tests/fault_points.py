@@ -1,0 +1,59 @@
+"""Faults injected at events of the work (``symmotor.util.events``), never after a delay.
+
+:func:`events_of` runs a command once, uninterrupted, and lists its events; a test draws
+the point to stop at from that list; :func:`start_paused` starts the command again, waits
+until it has paused at that point (or at several points, one per worker process), and
+hands the paused process to the test, which kills or interrupts it. Whatever the
+machine's speed, the fault lands inside the work that it is meant to interrupt.
+``SYMMOTOR_SLOW`` in the tests' environment slows every event of these runs down.
+"""
+import os
+import subprocess
+import sys
+
+PREFIX = "symmotor-event: "
+PAUSED = " (paused)"
+
+
+def symmotor(*args):
+    """The command line ``python -m symmotor ARGS``."""
+    return [sys.executable, "-m", "symmotor", *map(str, args)]
+
+
+def _env(**extra):
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("SYMMOTOR_EVENTS", "SYMMOTOR_PAUSE_AT")}
+    return {**env, **extra}
+
+
+def events_of(cmd, timeout=600):
+    """Run ``cmd`` to the end with ``SYMMOTOR_EVENTS=1``; its event names, in order."""
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                          env=_env(SYMMOTOR_EVENTS="1"), timeout=timeout)
+    assert proc.returncode == 0, proc.stderr
+    names = [line[len(PREFIX):].rstrip("\n") for line in proc.stderr.splitlines(True)
+             if line.startswith(PREFIX)]
+    assert names, f"no event announced by {cmd}"
+    return names
+
+
+def start_paused(cmd, at, **popen):
+    """Start ``cmd`` with ``SYMMOTOR_PAUSE_AT`` set to the names ``at``; return the process
+    (stderr a text pipe) once every name has been paused at, and the stderr lines read.
+
+    A process pauses once; with forked workers each pauses at the first of ``at`` that it
+    reaches. Fails if the process ends before every point was reached.
+    """
+    at = [at] if isinstance(at, str) else list(at)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            env=_env(SYMMOTOR_PAUSE_AT="|".join(at)), **popen)
+    waiting, lines = set(at), []
+    for line in proc.stderr:
+        lines.append(line)
+        if line.startswith(PREFIX) and line.rstrip("\n").endswith(PAUSED):
+            waiting.discard(line[len(PREFIX):].rstrip("\n")[:-len(PAUSED)])
+            if not waiting:
+                return proc, lines
+    proc.wait(timeout=60)
+    raise AssertionError(f"{cmd} ended (exit {proc.returncode}) before pausing at "
+                         f"{sorted(waiting)}:\n{''.join(lines)}")
