@@ -189,7 +189,9 @@ def _finish_and_compare(out, expected):
     assert final == expected
 
 
-def test_sigkill_during_training_then_rerun(tmp_path, uninterrupted):
+@pytest.mark.parametrize("slow", ["", "0.2"], ids=["full speed", "slowed down"])
+def test_sigkill_during_training_then_rerun(tmp_path, uninterrupted, slow, monkeypatch):
+    monkeypatch.setenv("SYMMOTOR_SLOW", slow)   # every event slowed down: the same verdict
     expected, events = uninterrupted
     sets = [e for e in events if " of task1 written" in e]   # a set checkpointed
     assert len(sets) >= 2

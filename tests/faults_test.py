@@ -41,8 +41,17 @@ def reference(tmp_path_factory):
     return events, json.loads((out / "results.json").read_text())
 
 
+@pytest.fixture(params=["full speed", "slowed down"])
+def speed(request, monkeypatch):
+    """The run at full speed, and with every event of it slowed down (``SYMMOTOR_SLOW``):
+    the same verdicts."""
+    if request.param == "slowed down":
+        monkeypatch.setenv("SYMMOTOR_SLOW", "0.2")
+    return request.param
+
+
 @pytest.mark.slow
-def test_sigkill_during_second_section_then_rerun(tmp_path, reference):
+def test_sigkill_during_second_section_then_rerun(tmp_path, reference, speed):
     events, expected = reference
     point = random.Random(SEED).choice(inside(events, "ideal_responsibility"))
     out = tmp_path / "out"
