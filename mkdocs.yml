@@ -9,6 +9,7 @@ hooks:
 
 theme:
   name: material
+  font: false          # system fonts: the site needs no network
   features:
     - navigation.sections
     - navigation.indexes
@@ -28,9 +29,11 @@ markdown_extensions:
   - pymdownx.superfences
   - pymdownx.highlight
 
+# MathJax is shipped with the site (docs/hooks.py copies it from the jupyter-server-mathjax
+# package), so the equations render without a network.
 extra_javascript:
   - javascripts/mathjax.js
-  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+  - javascripts/mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full
 
 plugins:
   - search
@@ -63,6 +66,13 @@ plugins:
 
 nav:
   - Home: index.md
+  - Results:
+      - Running the reproduction: results/reproduction.md
+      - Bifurcations: results/bifurcations.md
+      - Motor-adaptation paradigms: results/paradigms.md
+      - Sweeps: results/sweeps.md
+      - Retention across seeds: results/retention.md
+      - Performance: results/performance.md
   - API:
       - symmotor.model: api/model.md
       - symmotor.networks: api/networks.md

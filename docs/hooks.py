@@ -11,6 +11,10 @@ Set ``SYMMOTOR_EXECUTED_NOTEBOOKS=DIR`` (e.g. ``out/notebooks``, written by
 ``symmotor reproduce``) to publish the executed ``DIR/<name>.ipynb`` instead, outputs
 included (they are copied to a temporary folder for the build); a notebook missing there
 falls back to its ``.py`` source. The page address is ``notebooks/<name>/`` either way.
+
+MathJax ships with the site: the files of the ``jupyter-server-mathjax`` package (MathJax
+2, kept by the Jupyter project) are added as ``javascripts/mathjax/...``, so that a built
+site renders its equations without a network.
 """
 from __future__ import annotations
 
@@ -18,6 +22,8 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
+
+from importlib.resources import as_file, files as package_files
 
 from mkdocs.plugins import event_priority
 from mkdocs.structure.files import File, InclusionLevel
@@ -27,6 +33,7 @@ NOTEBOOKS = ROOT / "notebooks"
 
 _chosen: list[tuple[str, str]] = []   # (src_uri, src_dir) of each notebook page
 _staging: list[str] = []              # temporary folders to remove after the build
+MATHJAX = "javascripts/mathjax"       # where the site serves MathJax from
 
 
 def _choose():
@@ -64,6 +71,15 @@ def on_files(files, config):
         files.append(File(uri, src_dir=src_dir, dest_dir=config["site_dir"],
                           use_directory_urls=config["use_directory_urls"],
                           inclusion=InclusionLevel.INCLUDED))
+    with as_file(package_files("jupyter_server_mathjax") / "static") as static:
+        stage = tempfile.mkdtemp(prefix="symmotor-mathjax-")
+        _staging.append(stage)
+        shutil.copytree(static, Path(stage, MATHJAX))
+    for path in sorted(Path(stage, MATHJAX).rglob("*")):
+        if path.is_file():
+            files.append(File(path.relative_to(stage).as_posix(), src_dir=stage,
+                              dest_dir=config["site_dir"],
+                              use_directory_urls=config["use_directory_urls"]))
     return files
 
 

@@ -8,6 +8,7 @@
 """
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -56,6 +57,21 @@ def test_docs_build_strict(tmp_path):
         assert page.is_file(), f"notebook page {nb.stem} missing"
     index = (site / "index.html").read_text()
     assert "mkdocs build --strict" in index and "symmotor reproduce" in index
+    for page in ("reproduction", "bifurcations", "paradigms", "sweeps", "retention",
+                 "performance"):
+        assert (site / "results" / page / "index.html").is_file(), page
+    # Equations render offline: MathJax is in the site and no page loads a script or a
+    # style sheet from the network (the notebook pages import mermaid from a CDN only
+    # when they hold a diagram; none does).
+    assert (site / "javascripts" / "mathjax" / "MathJax.js").is_file()
+    assert (site / "javascripts" / "mathjax" / "config" / "TeX-AMS-MML_HTMLorMML-full.js").is_file()
+    remote = re.compile(r"<(?:script|link)[^>]+(?:src|href)=\"(?:https?:)?//[^\"]+\"")
+    fetched = {str(p.relative_to(site)): remote.findall(p.read_text())
+               for p in site.rglob("*.html")}
+    fetched = {k: v for k, v in fetched.items() if v}
+    assert not fetched, fetched
+    page = (site / "notebooks" / "02_simplified_system" / "index.html").read_text()
+    assert "javascripts/mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full" in page
 
 
 GOOD = """# %% [markdown]

@@ -1,7 +1,15 @@
-// MathJax for pymdownx.arithmatex (generic mode), re-typeset on instant navigation.
+// MathJax 2, shipped with the site (docs/hooks.py): TeX between \( \) or $ $ (inline) and
+// \[ \] or $$ $$ (display), as pymdownx.arithmatex and the notebook pages write it; typeset
+// again after each instant navigation.
 window.MathJax = {
-  tex: {inlineMath: [["\\(", "\\)"]], displayMath: [["\\[", "\\]"]],
-        processEscapes: true, processEnvironments: true},
-  options: {ignoreHtmlClass: ".*|", processHtmlClass: "arithmatex"}
+  tex2jax: {inlineMath: [["$", "$"], ["\\(", "\\)"]], displayMath: [["$$", "$$"], ["\\[", "\\]"]],
+            processEscapes: true, processEnvironments: true},
+  // the package ships the STIX web fonts only
+  "HTML-CSS": {availableFonts: [], preferredFont: null, imageFont: null, webFont: "STIX-Web"},
+  SVG: {font: "STIX-Web"},
+  showProcessingMessages: false,
+  messageStyle: "none"
 };
-document$.subscribe(() => { MathJax.typesetPromise && MathJax.typesetPromise(); });
+document$.subscribe(() => {
+  if (window.MathJax && MathJax.Hub) { MathJax.Hub.Queue(["Typeset", MathJax.Hub]); }
+});
