@@ -316,11 +316,20 @@ class Controller:
         p = self.arm_params
         x = arm_mod.fk(q, p)
         xdot = ca.mtimes(arm_mod.jacobian(q, p), dq)
+        u, g_id = self.net_command(x, xdot, xd, Ws, lam, Wk)
+        return u, x, xdot, g_id
+
+    def net_command(self, x, xdot, xd, Ws, lam, Wk):
+        """Motor command (5.8) from the inverse nets' inputs: the hand position ``x``, its
+        velocity ``xdot`` and the desired position ``xd``, ``u = psi_k(xd) + sum_i lam_i
+        W_i g_id(x, xdot, xd)``; returns ``u, g_id``. :meth:`command` feeds it the arm's
+        hand; an analysis may feed it other inputs (one held fixed, say) to cut a
+        feedback path."""
         g_id = self._activations("id", ca.vertcat(x, xdot, xd))
         u = self._ik_expr(xd, Wk)
         for i in range(self.n):
             u = u + lam[i] * ca.mtimes(Ws[i], g_id[i])
-        return u, x, xdot, g_id
+        return u, g_id
 
     def arm_rhs(self, s, xd, Ws, lam, Wk, p_field, target):
         """Arm state derivative under the motor command: the plant (4.11) with its field
