@@ -26,7 +26,7 @@ from symmotor.analysis.atrest import AtRestAnalysis, at_rest_spectrum
 from symmotor.analysis.continuation import (continue_equilibria, continue_fixed_points,
                                             continue_special_point)
 from symmotor.analysis.cyclemap import CycleMap, cycle_spectrum, lambda_fixed_point
-from symmotor.analysis.reach import reach_stability
+from symmotor.analysis.reach import ReachMonitor, reach_stability
 from symmotor.analysis.stability import eigen_report, find_equilibrium, jacobian
 from symmotor.control.controller import Controller, ControllerParams, Module
 from symmotor.control.gating import (STRATEGIES, Bayes, Consolidating, Cued, Fixed,
@@ -45,7 +45,7 @@ from symmotor.recipes import (ALPHA, controller_ik, empty_module, sizes, task_co
 
 __all__ = ["AtRestAnalysis", "at_rest_spectrum", "continue_equilibria",
            "continue_fixed_points", "continue_special_point", "CycleMap", "cycle_spectrum",
-           "lambda_fixed_point", "reach_stability", "eigen_report", "find_equilibrium", "jacobian", "Controller", "ControllerParams", "Module", "STRATEGIES", "Bayes",
+           "lambda_fixed_point", "ReachMonitor", "reach_stability", "eigen_report", "find_equilibrium", "jacobian", "Controller", "ControllerParams", "Module", "STRATEGIES", "Bayes",
            "Consolidating", "Cued", "Fixed", "GatingParams", "Robust", "Softmax", "Strategy",
            "Block",
            "Protocol", "ControllerState", "train", "validate", "Arm", "NO_FIELD", "Field",

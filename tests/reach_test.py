@@ -121,3 +121,28 @@ def test_bad_input_is_named(kw, words):
     with pytest.raises(ValueError, match=None) as info:
         reach_stability(controller(), **args)
     assert words in str(info.value)
+
+
+def test_the_monitor_flags_an_unstable_reach_and_training_records_it(capsys):
+    from symmotor.analysis.reach import ReachMonitor
+    from symmotor.control.protocol import Block
+    from symmotor.control.training import train
+    from symmotor.model.params import TargetParams
+    unstable = _feedback(controller(3), 0.2, "velocity")
+    flag = ReachMonitor()(unstable, START, GOAL, {}, set_index=0)
+    assert flag["destabilising"] == ["velocity"] and flag["max_re"] > 0
+    assert "through the velocity path" in flag["message"]
+    assert ReachMonitor(every=2)(unstable, START, GOAL, {}, set_index=1) is None
+    assert ReachMonitor()(controller(), START, GOAL, {}, set_index=0) is None
+    # Training records what the monitor says, per reach, and prints it.
+    ctrl = controller()
+    hist = train(ctrl, Block("demo", reaches=4, targets=TargetParams(n=2)),
+                 monitor=ReachMonitor(threshold=-1e9))
+    err = capsys.readouterr().err.splitlines()
+    assert [(f["set"], f["target"]) for f in hist["flags"]] == \
+        list(zip([0, 0, 1, 1], hist["trials"]["target"]))
+    assert len(err) == 4 and err[0].startswith("symmotor: demo, set 0, target ")
+    assert "flags" not in train(controller(), Block("quiet", reaches=2,
+                                                     targets=TargetParams(n=2)))
+    with pytest.raises(ValueError, match="every must be an integer >= 1, got 0"):
+        ReachMonitor(every=0)

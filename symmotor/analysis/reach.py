@@ -46,7 +46,7 @@ from symmotor.model.arm import Arm
 from symmotor.model.params import check_finite
 from symmotor.model.trajectory import min_jerk
 
-__all__ = ["ReachStability", "reach_stability", "FEEDBACK_PATHS"]
+__all__ = ["ReachStability", "reach_stability", "ReachMonitor", "FEEDBACK_PATHS"]
 
 #: The feedback paths of the inverse nets that :func:`reach_stability` cuts one at a time.
 FEEDBACK_PATHS = ("position", "velocity", "inverse_model")
@@ -112,26 +112,72 @@ class ReachStability:
                 "stable": bool(self.stable)}
 
 
-def _loop_jacobians(ctrl, p_field):
-    """``(s, x_d, target, W...) -> (J, J_position_cut, J_velocity_cut)`` by AD."""
-    S, XD, TG = ca.SX.sym("s", 4), ca.SX.sym("x_d", 2), ca.SX.sym("target", 4)
-    X_in, V_in = ca.SX.sym("x_in", 2), ca.SX.sym("xdot_in", 2)
-    Ws = [ca.SX.sym(f"W{i}", *m.id.W.shape) for i, m in enumerate(ctrl.modules)]
-    lam, Wk = ca.DM(ctrl.lam), ca.DM(ctrl.ik.W) if ctrl.ik is not None else None
-    q, dq = S[:2], S[2:]
-    x = arm_mod.fk(q, ctrl.arm_params)
-    xdot = ca.mtimes(arm_mod.jacobian(q, ctrl.arm_params), dq)
-    u = ctrl.net_command(X_in, V_in, XD, Ws, lam, Wk)[0]
-    f = ctrl.plant.rhs(S, u, p_field, TG[:2], TG[2:])[0]
-    plant_part = ca.jacobian(f, S)
-    via_x = ca.mtimes(ca.jacobian(f, X_in), ca.jacobian(x, S))
-    via_v = ca.mtimes(ca.jacobian(f, V_in), ca.jacobian(xdot, S))
-    outs = [plant_part + via_x + via_v, plant_part + via_v, plant_part + via_x]
-    outs = [ca.substitute(o, ca.vertcat(X_in, V_in), ca.vertcat(x, xdot)) for o in outs]
-    return ca.Function("reach_loop", [S, XD, TG, *Ws], outs)
+class _ReachModel:
+    """The loop Jacobians of one controller's equations in one field, by AD:
+    ``(s, x_d, target, lam, W...) -> (J, J_position_cut, J_velocity_cut)``."""
+
+    def __init__(self, ctrl, p_field):
+        S, XD, TG = ca.SX.sym("s", 4), ca.SX.sym("x_d", 2), ca.SX.sym("target", 4)
+        X_in, V_in = ca.SX.sym("x_in", 2), ca.SX.sym("xdot_in", 2)
+        lam = ca.SX.sym("lam", ctrl.n)
+        Ws = [ca.SX.sym(f"W{i}", *m.id.W.shape) for i, m in enumerate(ctrl.modules)]
+        Wk = ca.DM(ctrl.ik.W) if ctrl.ik is not None else None
+        q, dq = S[:2], S[2:]
+        x = arm_mod.fk(q, ctrl.arm_params)
+        xdot = ca.mtimes(arm_mod.jacobian(q, ctrl.arm_params), dq)
+        u = ctrl.net_command(X_in, V_in, XD, Ws, lam, Wk)[0]
+        f = ctrl.plant.rhs(S, u, p_field, TG[:2], TG[2:])[0]
+        plant_part = ca.jacobian(f, S)
+        via_x = ca.mtimes(ca.jacobian(f, X_in), ca.jacobian(x, S))
+        via_v = ca.mtimes(ca.jacobian(f, V_in), ca.jacobian(xdot, S))
+        outs = [plant_part + via_x + via_v, plant_part + via_v, plant_part + via_x]
+        outs = [ca.substitute(o, ca.vertcat(X_in, V_in), ca.vertcat(x, xdot)) for o in outs]
+        self.function = ca.Function("reach_loop", [S, XD, TG, lam, *Ws], outs)
+        self.arm, self.duration = Arm(ctrl.arm_params), float(ctrl.move.duration)
+
+    def jacobians(self, ctrl, a, b, time, zero_weights=False):
+        """``[J, J_position_cut, J_velocity_cut]`` at the desired state at ``time``."""
+        pos, vel, _ = min_jerk(np.atleast_1d(time), a, b, self.duration)
+        q = self.arm.ik(pos[0])
+        s = np.r_[q, np.linalg.solve(self.arm.jacobian(q), vel[0])]
+        W = [np.zeros_like(m.id.W) if zero_weights else m.id.W for m in ctrl.modules]
+        return [np.asarray(m) for m in self.function(s, pos[0], np.r_[a, b], ctrl.lam, *W)]
+
+    def frozen(self, ctrl, a, b, times):
+        """Eigenvalues (largest real part first) and the largest real parts with each
+        path cut, over ``times``."""
+        ev_all, cut = [], {k: -np.inf for k in FEEDBACK_PATHS}
+        for ti in times:
+            full, no_x, no_v = self.jacobians(ctrl, a, b, ti)
+            ev = np.linalg.eigvals(full)
+            ev_all.append(ev[np.argsort(-ev.real)])
+            zero = self.jacobians(ctrl, a, b, ti, zero_weights=True)[0]
+            for k, J in zip(FEEDBACK_PATHS, (no_x, no_v, zero)):
+                cut[k] = max(cut[k], float(np.linalg.eigvals(J).real.max()))
+        return np.array(ev_all), cut
 
 
-def reach_stability(ctrl, start, goal, field=None, times=None):
+def _checked(ctrl, start, goal, times):
+    a, b = check_finite("start", start).ravel(), check_finite("goal", goal).ravel()
+    if a.shape != (2,) or b.shape != (2,):
+        raise ValueError(f"start and goal must have 2 entries, got {a.shape} and {b.shape}")
+    duration = float(ctrl.move.duration)
+    t = np.linspace(0.0, duration, 21) if times is None else \
+        check_finite("times", times).ravel()
+    if t.size < 2 or np.any(np.diff(t) <= 0) or t[0] < 0 or t[-1] > duration:
+        raise ValueError(f"times must increase within [0, {duration:g}] s (the move), got "
+                         f"{t.size} values from {t.min():g} to {t.max():g}")
+    return a, b, t
+
+
+def _destabilising(max_re, held):
+    if max_re < 0:
+        return ()
+    paths = tuple(k for k in ("position", "velocity") if held[k] < 0)
+    return paths or (("inverse_model",) if held["inverse_model"] < 0 else ())
+
+
+def reach_stability(ctrl, start, goal, field=None, times=None, with_growth=True):
     """Linearise ``ctrl``'s closed loop along the desired path from ``start`` to ``goal``.
 
     Parameters
@@ -145,6 +191,9 @@ def reach_stability(ctrl, start, goal, field=None, times=None):
     times : array-like, optional
         Frozen times on the path [s], increasing, within the move; 21 points over the
         move's duration by default.
+    with_growth : bool
+        Integrate the time-varying linearisation (``growth``, ``growth_rate``; NaN if
+        False, which costs a fraction).
 
     Returns
     -------
@@ -168,56 +217,81 @@ def reach_stability(ctrl, start, goal, field=None, times=None):
     >>> rep.stable, rep.destabilising, rep.eigenvalues.shape
     (True, (), (21, 4))
     """
-    a, b = check_finite("start", start).ravel(), check_finite("goal", goal).ravel()
-    if a.shape != (2,) or b.shape != (2,):
-        raise ValueError(f"start and goal must have 2 entries, got {a.shape} and {b.shape}")
-    duration = float(ctrl.move.duration)
-    t = np.linspace(0.0, duration, 21) if times is None else \
-        check_finite("times", times).ravel()
-    if t.size < 2 or np.any(np.diff(t) <= 0) or t[0] < 0 or t[-1] > duration:
-        raise ValueError(f"times must increase within [0, {duration:g}] s (the move), got "
-                         f"{t.size} values from {t.min():g} to {t.max():g}")
-    p_field = ctrl.plant.values(**(field or {}))
-    jac = _loop_jacobians(ctrl, p_field)
-    arm, tg = Arm(ctrl.arm_params), np.r_[a, b]
-    W = [m.id.W for m in ctrl.modules]
-    W0 = [np.zeros_like(w) for w in W]
+    a, b, t = _checked(ctrl, start, goal, times)
+    model = _ReachModel(ctrl, ctrl.plant.values(**(field or {})))
+    return _report(model, ctrl, a, b, t, with_growth)
 
-    def desired(times_):
-        pos, vel, _ = min_jerk(times_, a, b, duration)
-        states = []
-        for p, v in zip(pos, vel):
-            q = arm.ik(p)
-            states.append(np.r_[q, np.linalg.solve(arm.jacobian(q), v)])
-        return pos, states
 
-    def jacobians(time, weights):
-        pos, (s,) = desired(np.atleast_1d(time))
-        return [np.asarray(m) for m in jac(s, pos[0], tg, *weights)]
-
-    lead, ev_all, cut = [], [], {k: -np.inf for k in FEEDBACK_PATHS}
-    for ti in t:
-        full, no_x, no_v = jacobians(ti, W)
-        ev = np.linalg.eigvals(full)
-        ev = ev[np.argsort(-ev.real)]
-        ev_all.append(ev)
-        lead.append(ev[0])
-        cut["position"] = max(cut["position"], np.linalg.eigvals(no_x).real.max())
-        cut["velocity"] = max(cut["velocity"], np.linalg.eigvals(no_v).real.max())
-        cut["inverse_model"] = max(cut["inverse_model"],
-                                   np.linalg.eigvals(jacobians(ti, W0)[0]).real.max())
-    i = int(np.argmax(np.real(lead)))
+def _report(model, ctrl, a, b, t, with_growth):
+    eigenvalues, held = model.frozen(ctrl, a, b, t)
+    lead = eigenvalues[:, 0]
+    i = int(np.argmax(lead.real))
     max_re = float(lead[i].real)
-
-    def rhs(time, phi):
-        return (jacobians(time, W)[0] @ phi.reshape(4, 4)).ravel()
-    sol = solve_ivp(rhs, (t[0], t[-1]), np.eye(4).ravel(), rtol=1e-8, atol=1e-10)
-    growth = float(np.linalg.norm(sol.y[:, -1].reshape(4, 4), 2))
-    held = {k: float(v) for k, v in cut.items()}
-    destab = () if max_re < 0 else tuple(k for k in ("position", "velocity") if held[k] < 0)
-    if max_re >= 0 and not destab and held["inverse_model"] < 0:
-        destab = ("inverse_model",)
-    return ReachStability(times=t, eigenvalues=np.array(ev_all), max_re=max_re,
+    growth = float("nan")
+    if with_growth:
+        def rhs(time, phi):
+            return (model.jacobians(ctrl, a, b, time)[0] @ phi.reshape(4, 4)).ravel()
+        sol = solve_ivp(rhs, (t[0], t[-1]), np.eye(4).ravel(), rtol=1e-8, atol=1e-10)
+        growth = float(np.linalg.norm(sol.y[:, -1].reshape(4, 4), 2))
+    return ReachStability(times=t, eigenvalues=eigenvalues, max_re=max_re,
                           t_max=float(t[i]), hz=float(abs(lead[i].imag) / (2 * np.pi)),
                           growth=growth, growth_rate=float(np.log(growth) / (t[-1] - t[0])),
-                          held=held, destabilising=destab)
+                          held=held, destabilising=_destabilising(max_re, held))
+
+
+class ReachMonitor:
+    """Flag, while :func:`~symmotor.control.training.train` runs, a reach whose learned
+    loop is unstable (frozen-time analysis of :func:`reach_stability`, no growth).
+
+    Pass it as ``train(ctrl, protocol, monitor=ReachMonitor())``: after every reach
+    (every ``every``-th set) training calls it with the controller, the reach and the
+    block's field; an unstable reach comes back as a flag, which training records in the
+    block's history (``history["flags"]``, with block, set and target) and prints on
+    stderr. The AD model is built once per controller and field.
+
+    Parameters
+    ----------
+    threshold : float
+        Flag when the largest frozen-time real part exceeds this [1/s].
+    times : array-like, optional
+        Frozen times, as in :func:`reach_stability` (11 over the move by default).
+    every : int
+        Analyse the reaches of every ``every``-th set (1: all).
+
+    Examples
+    --------
+    >>> from symmotor.control.controller import Controller
+    >>> from symmotor.recipes import empty_module
+    >>> ctrl = Controller([empty_module(2, 2)], lam=[1.0], strategy="fixed")
+    >>> ReachMonitor()(ctrl, (0.0, 0.35), (0.1, 0.45), {}, set_index=0) is None  # stable
+    True
+    """
+
+    def __init__(self, threshold=0.0, times=None, every=1):
+        self.threshold = float(check_finite("threshold", threshold))
+        if not (isinstance(every, int) and every >= 1):
+            raise ValueError(f"every must be an integer >= 1, got {every!r}")
+        self.every, self.times = every, times
+        self._models = {}
+
+    def __call__(self, ctrl, start, goal, field, set_index):
+        """A flag dict (``max_re``, ``t_max``, ``hz``, ``destabilising``, ``message``)
+        for an unstable reach, else None."""
+        if set_index % self.every:
+            return None
+        times = self.times if self.times is not None else \
+            np.linspace(0.0, float(ctrl.move.duration), 11)
+        a, b, t = _checked(ctrl, start, goal, times)
+        p_field = np.asarray(ctrl.plant.values(**(field or {})), float).ravel()
+        key = (id(ctrl), p_field.tobytes())
+        if key not in self._models:
+            self._models[key] = _ReachModel(ctrl, p_field)
+        rep = _report(self._models[key], ctrl, a, b, t, with_growth=False)
+        if rep.max_re <= self.threshold:
+            return None
+        through = f"; through the {' and '.join(rep.destabilising)} path" \
+            if rep.destabilising else ""
+        return {"max_re": rep.max_re, "t_max": rep.t_max, "hz": rep.hz,
+                "destabilising": list(rep.destabilising),
+                "message": f"the learned loop is unstable (max Re {rep.max_re:+.3g} 1/s at "
+                           f"t = {rep.t_max:.3g} s, {rep.hz:.3g} Hz{through})"}

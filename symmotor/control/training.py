@@ -144,7 +144,7 @@ def _block_lock(path):
     return file_lock(path.with_name(f".{path.stem}.lock"))
 
 
-def _train_block(ctrl, block, path, fp, progress, budget, on_set=None):
+def _train_block(ctrl, block, path, fp, progress, budget, on_set=None, monitor=None):
     """Train one block (resuming from ``path``); returns ``(history, sets_run)``."""
     hist = _resume(ctrl, path, fp, progress) or _empty_history()
     starts, goals = block.pairs()
@@ -170,6 +170,13 @@ def _train_block(ctrl, block, path, fp, progress, budget, on_set=None):
             trials["rms_mm"].append(1e3 * tot)
             trials["max_perp_mm"].append(1e3 * float(perp[np.argmax(np.abs(perp))]))
             trials["lam"].append(lam.tolist())
+            flag = None if monitor is None else monitor(ctrl, starts[j], goals[j],
+                                                        block.field, k)
+            if flag is not None:
+                flag = {"block": block.name, "set": k, "target": int(j), **flag}
+                hist.setdefault("flags", []).append(flag)
+                print(f"symmotor: {block.name}, set {k}, target {int(j)}: "
+                      f"{flag.get('message', flag)}", file=sys.stderr, flush=True)
             if rec:
                 xs.append(r["x"]), xds.append(r["xd"])
         hist["sim_s"] += len(chosen) * ctrl.move.sim_time
@@ -191,7 +198,7 @@ def _train_block(ctrl, block, path, fp, progress, budget, on_set=None):
 
 
 def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after_sets=None,
-          on_set=None):
+          on_set=None, monitor=None):
     """Train ``ctrl`` on ``protocol``; returns the history of each block.
 
     Parameters
@@ -210,6 +217,12 @@ def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after
         ``on_set(ctrl, block, k)`` after set ``k`` (0-based) of ``block`` is trained (and
         checkpointed); it must leave ``ctrl`` as it found it (:func:`validate` does).
         Not called for sets loaded from a checkpoint.
+    monitor : callable, optional
+        ``monitor(ctrl, start, goal, field, set_index)`` after every learning reach; a
+        dict it returns is a flag: recorded in the block's ``flags`` with ``block``,
+        ``set`` and ``target`` (0-based, as in ``trials``) and printed on stderr (its
+        ``message``). :class:`symmotor.analysis.reach.ReachMonitor` flags a reach whose
+        learned loop is unstable.
 
     Returns
     -------
@@ -217,7 +230,8 @@ def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after
         Per block: ``recorded`` (set index, RMS total, x, y [m]) of the recorded sets;
         ``lambda_history`` (mean lambda per set); ``trials`` (per reach: ``target``,
         ``rms_mm``, ``max_perp_mm``, ``lam``); ``sets_done``; ``complete``; ``sim_s``;
-        ``paths`` of the last recorded set.
+        ``paths`` of the last recorded set; ``flags`` of the monitor (only if it raised
+        any).
 
     Notes
     -----
@@ -241,7 +255,8 @@ def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after
             hist = _resume(ctrl, path, fp, progress) or _empty_history()
         else:
             with _block_lock(path):
-                hist, ran = _train_block(ctrl, block, path, fp, progress, budget, on_set)
+                hist, ran = _train_block(ctrl, block, path, fp, progress, budget, on_set,
+                                         monitor)
             budget = None if budget is None else budget - ran
         out.append(hist)
         if not hist["complete"]:
