@@ -70,17 +70,14 @@ import sys
 import time
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from symmotor.analysis.reach import reach_stability  # noqa: E402
 from symmotor.control.state import ControllerState  # noqa: E402
 from symmotor.control.training import fingerprint, train, validate  # noqa: E402
-from symmotor.model import arm as arm_mod  # noqa: E402
-from symmotor.model.arm import Arm  # noqa: E402
 from symmotor.model.simulate import rms_error  # noqa: E402
-from symmotor.model.trajectory import min_jerk  # noqa: E402
 from symmotor.networks.kinematics import KinematicParams, load_models  # noqa: E402
 from symmotor.recipes import (CONTROLLER_WORKSPACE, empty_module, sizes,  # noqa: E402
                               task_controller, thesis_task)
@@ -250,43 +247,9 @@ def fd_rms(runs, targets):
     return [float(ax[0]), float(ax[1])]
 
 
-def loop_jacobians(ctrl, field):
-    """CasADi Functions of the linearised closed loop d sdot / d s.
-
-    Parameters
-    ----------
-    ctrl : Controller
-        Its plant, kinematic net and inverse nets' grids are used; the weights are inputs.
-    field : dict
-        Field parameter values.
-
-    Returns
-    -------
-    full : casadi.Function
-        ``(s, x_d, target, W) -> J`` of the loop as simulated
-        (:meth:`~symmotor.control.controller.Controller.arm_rhs`).
-    velocity_fixed : casadi.Function
-        ``(s, x_d, target, W, v0) -> J`` with the inverse nets' hand-velocity input held
-        at ``v0`` (it does not depend on the state).
-    """
-    S, XD, TG = ca.MX.sym("s", 4), ca.MX.sym("xd", 2), ca.MX.sym("target", 4)
-    V0 = ca.MX.sym("v0", 2)
-    Ws = [ca.MX.sym(f"W{i}", *m.id.W.shape) for i, m in enumerate(ctrl.modules)]
-    lam, Wk = ca.DM(ctrl.lam), ca.DM(ctrl.ik.W)
-    p_field = ctrl.plant.values(**field)
-    sdot = ctrl.arm_rhs(S, XD, Ws, lam, Wk, p_field, TG)[0]
-    full = ca.Function("loop_jacobian", [S, XD, TG, *Ws], [ca.jacobian(sdot, S)])
-    x = arm_mod.fk(S[:2], ctrl.arm_params)
-    u = ctrl.ik.output(XD, Wk)
-    for i, m in enumerate(ctrl.modules):
-        u = u + lam[i] * ca.mtimes(Ws[i], m.id.grid.activations(ca.vertcat(x, V0, XD)))
-    sdot_v = ctrl.plant.rhs(S, u, p_field, TG[:2], TG[2:])[0]
-    fixed = ca.Function("loop_jacobian_v0", [S, XD, TG, *Ws, V0], [ca.jacobian(sdot_v, S)])
-    return full, fixed
-
-
 def path_instability(ctrl, spec, target=TARGET, times=TIMES):
-    """Largest real part of the linearised loop's eigenvalues along one desired path.
+    """Largest real part of the linearised loop's eigenvalues along one desired path
+    (:func:`symmotor.analysis.reach.reach_stability`).
 
     Parameters
     ----------
@@ -303,29 +266,18 @@ def path_instability(ctrl, spec, target=TARGET, times=TIMES):
     -------
     dict
         ``max_re`` [1/s], ``t_max`` [s] and ``hz`` (|Im| / 2 pi of that eigenvalue) with
-        the trained W; ``max_re_velocity_fixed`` with the velocity input held at the
-        desired velocity; ``max_re_no_id`` with W = 0.
+        the trained W; ``max_re_velocity_fixed`` with the inverse nets' velocity input
+        held at the desired velocity; ``max_re_no_id`` with W = 0; ``growth`` of the
+        time-varying linearisation over ``times``; ``destabilising``, the input path
+        whose cutting makes the loop stable.
     """
     starts, goals = spec.pairs()
-    start, goal = starts[target - 1], goals[target - 1]
-    full, fixed = loop_jacobians(ctrl, spec.field)
-    arm = Arm(ctrl.arm_params)
-    tg = np.r_[start, goal]
-    W = [m.id.W for m in ctrl.modules]
-    W0 = [np.zeros_like(w) for w in W]
-    pos, vel, _ = min_jerk(np.asarray(times, float), start, goal)
-    lead, re_v, re_0 = [], [], []
-    for p, v in zip(pos, vel):
-        q = arm.ik(p)
-        s = np.r_[q, np.linalg.solve(arm.jacobian(q), v)]
-        ev = np.linalg.eigvals(np.asarray(full(s, p, tg, *W)))
-        lead.append(ev[np.argmax(ev.real)])
-        re_v.append(np.linalg.eigvals(np.asarray(fixed(s, p, tg, *W, v))).real.max())
-        re_0.append(np.linalg.eigvals(np.asarray(full(s, p, tg, *W0))).real.max())
-    i = int(np.argmax(np.real(lead)))
-    return {"max_re": float(lead[i].real), "t_max": float(times[i]),
-            "hz": float(abs(lead[i].imag) / (2 * np.pi)),
-            "max_re_velocity_fixed": float(max(re_v)), "max_re_no_id": float(max(re_0))}
+    rep = reach_stability(ctrl, starts[target - 1], goals[target - 1], field=spec.field,
+                          times=times)
+    return {"max_re": rep.max_re, "t_max": rep.t_max, "hz": rep.hz,
+            "max_re_velocity_fixed": rep.held["velocity"],
+            "max_re_no_id": rep.held["inverse_model"], "growth": rep.growth,
+            "destabilising": list(rep.destabilising)}
 
 
 def seed_metrics(seed_dir, seed, target=TARGET, times=TIMES):

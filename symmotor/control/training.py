@@ -46,6 +46,7 @@ import contextlib
 import copy
 import hashlib
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -60,7 +61,19 @@ from symmotor.util.codegen import kernel_mode
 from symmotor.util.events import event
 from symmotor.util.io import file_lock
 
-__all__ = ["train", "validate", "fingerprint", "perpendicular_error"]
+__all__ = ["train", "validate", "fingerprint", "perpendicular_error", "TrainingWarning",
+           "WARN_LIMITS"]
+
+#: Limits past which :func:`train` warns (once per block and kind): the largest hand
+#: acceleration of a set [m/s^2] (a 10 cm minimum-jerk reach of 1 s peaks at 0.6, the
+#: oscillating reaches of task 1's poor regime at 26-36), a module's variance sigma^2 at
+#: the end of a block [m^2/s^4] (the thesis ends at 0.3-0.7), and the fraction of a net's
+#: inputs outside its domain over the training run so far.
+WARN_LIMITS = {"hand_acc": 100.0, "sig2": 10.0, "fraction_outside": 0.05}
+
+
+class TrainingWarning(UserWarning):
+    """Training went where its numbers stop meaning what they should (:data:`WARN_LIMITS`)."""
 
 
 def perpendicular_error(x, start, goal):
@@ -144,6 +157,33 @@ def _block_lock(path):
     return file_lock(path.with_name(f".{path.stem}.lock"))
 
 
+def _warn(hist, block, k, kind, value, what):
+    """Record (in ``hist["warnings"]``) and emit a :class:`TrainingWarning`, once per block
+    and kind."""
+    seen = hist.setdefault("warnings", [])
+    if any(w["kind"] == kind for w in seen):
+        return
+    limit = WARN_LIMITS[kind]
+    seen.append({"block": block.name, "set": k, "kind": kind, "value": float(value),
+                 "limit": limit})
+    warnings.warn(f"block {block.name!r}, set {k}: {what} > {limit:g} "
+                  f"(symmotor.control.training.WARN_LIMITS[{kind!r}]); for another plant or "
+                  f"other targets, symmotor.analysis.step_sizes proposes step sizes",
+                  TrainingWarning, stacklevel=4)
+
+
+def _warn_at_end(ctrl, hist, block, k):
+    sig2 = float(np.max(ctrl.sig2))
+    if sig2 > WARN_LIMITS["sig2"]:
+        _warn(hist, block, k, "sig2", sig2, f"variance sigma^2 {sig2:.3g} m^2/s^4")
+    stats = {name: net.stats.outside / max(net.stats.evaluated, 1)
+             for name, net in _nets(ctrl).items()}
+    name = max(stats, key=stats.get)
+    if stats[name] > WARN_LIMITS["fraction_outside"]:
+        _warn(hist, block, k, "fraction_outside", stats[name],
+              f"{100 * stats[name]:.3g} % of net {name}'s inputs outside its domain")
+
+
 def _train_block(ctrl, block, path, fp, progress, budget, on_set=None, monitor=None):
     """Train one block (resuming from ``path``); returns ``(history, sets_run)``."""
     hist = _resume(ctrl, path, fp, progress) or _empty_history()
@@ -157,13 +197,14 @@ def _train_block(ctrl, block, path, fp, progress, budget, on_set=None, monitor=N
     trials = hist["trials"]
     for k in it:
         rec = (k + 1) % block.record_every == 0
-        xs, xds, lams = [], [], []
+        xs, xds, lams, acc = [], [], [], 0.0
         chosen = order[n * k: n * k + n]
         for j in chosen:
             r = ctrl.run_move(starts[j], goals[j], field=block.field, learn=block.learn,
                               gate=block.gate, cue=block.cue)
             lam = r["lam"].mean(axis=0)
             lams.append(lam)
+            acc = max(acc, float(np.max(np.linalg.norm(r["xdd"], axis=-1))))
             perp = perpendicular_error(r["x"], starts[j], goals[j])
             tot, _ = rms_error(r["x"], r["xd"])
             trials["target"].append(int(j))
@@ -188,6 +229,10 @@ def _train_block(ctrl, block, path, fp, progress, budget, on_set=None, monitor=N
                              "order": chosen.tolist()}
         hist["sets_done"] = k + 1
         hist["complete"] = hist["sets_done"] == block.n_sets
+        if acc > WARN_LIMITS["hand_acc"]:
+            _warn(hist, block, k, "hand_acc", acc, f"hand acceleration {acc:.3g} m/s^2")
+        if hist["complete"]:
+            _warn_at_end(ctrl, hist, block, k)
         if path is not None:
             ctrl.state.save(path, history=hist, block=block.describe(), fingerprint=fp,
                             domain_stats=_domain_stats(ctrl))
@@ -230,8 +275,15 @@ def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after
         Per block: ``recorded`` (set index, RMS total, x, y [m]) of the recorded sets;
         ``lambda_history`` (mean lambda per set); ``trials`` (per reach: ``target``,
         ``rms_mm``, ``max_perp_mm``, ``lam``); ``sets_done``; ``complete``; ``sim_s``;
-        ``paths`` of the last recorded set; ``flags`` of the monitor (only if it raised
-        any).
+        ``paths`` of the last recorded set; ``flags`` of the monitor and ``warnings``
+        (block, set, kind, value, limit: :data:`WARN_LIMITS`), each only if any.
+
+    Warns
+    -----
+    TrainingWarning
+        Once per block and kind, when a set's largest hand acceleration, a module's
+        variance at the end of the block, or a net's fraction of inputs outside its
+        domain passes :data:`WARN_LIMITS` (recorded in the history too).
 
     Notes
     -----
@@ -245,6 +297,11 @@ def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after
     folder = None if checkpoint is None else Path(checkpoint)
     if folder is not None and folder.suffix == ".npz":
         raise ValueError(f"checkpoint must be a folder (one file per block), got {folder}")
+    for block in blocks:   # the whole plan is checked before any block trains
+        try:
+            ctrl.plant.values(**block.field)
+        except ValueError as exc:
+            raise ValueError(f"block {block.name!r}: {exc}") from None
     out, fp, budget = [], "", stop_after_sets
     for net in _nets(ctrl).values():   # counts of this training run (module docstring)
         net.stats = DomainStats()
