@@ -23,12 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-import symmotor.reproduce.sections  # noqa: E402,F401  (registers the sections)
-from symmotor.util.plotting import plt  # noqa: E402
-from symmotor.reproduce.report import run_sections  # noqa: E402
-from symmotor.util.io import write_atomic  # noqa: E402
+import symmotor.reproduce.sections  # noqa: F401  (registers the sections)
+from symmotor.util.plotting import plt
+from symmotor.reproduce.report import run_sections
+from symmotor.util.io import write_atomic
 
 BLOCKS = ("arm", "w1", "w2", "v1", "v2", "lambda", "sigma2")
 

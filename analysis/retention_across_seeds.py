@@ -28,11 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from symmotor.analysis.retention import OUTCOMES  # noqa: E402
-from symmotor.reproduce.sweep import load_store, summarise  # noqa: E402
-from symmotor.util.plotting import plt  # noqa: E402
+from symmotor.analysis.retention import OUTCOMES
+from symmotor.reproduce.sweep import load_store, summarise
+from symmotor.util.plotting import plt
 
 COLOURS = dict(zip(OUTCOMES, ("C2", "C1", "C3", "C4", "C7")))
 

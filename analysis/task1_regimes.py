@@ -35,9 +35,9 @@ seed; ``A,A`` reproduces seed A's sweep run exactly.
 The controllers are rebuilt read-only: the kinematic nets are loaded with
 :func:`symmotor.networks.kinematics.load_models` (never trained), and the task-1 state is
 read from the checkpoint named by the fingerprint
-(:func:`symmotor.control.training.fingerprint`) of the seed's task-1 run, so a checkpoint
-written with other settings is reported (the seed is skipped) instead of used; nothing is
-written to the sweep folders.
+(:func:`symmotor.control.training.checkpoint_fingerprint`) of the seed's task-1 run, so a
+checkpoint written with other settings is reported (the seed is skipped) instead of used;
+nothing is written to the sweep folders.
 
 Usage::
 
@@ -73,17 +73,16 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from symmotor.control.state import ControllerState  # noqa: E402
-from symmotor.control.training import fingerprint, train, validate  # noqa: E402
-from symmotor.model import arm as arm_mod  # noqa: E402
-from symmotor.model.arm import Arm  # noqa: E402
-from symmotor.model.simulate import rms_error  # noqa: E402
-from symmotor.model.trajectory import min_jerk  # noqa: E402
-from symmotor.networks.kinematics import KinematicParams, load_models  # noqa: E402
-from symmotor.recipes import (CONTROLLER_WORKSPACE, empty_module, sizes,  # noqa: E402
+from symmotor.control.state import ControllerState
+from symmotor.control.training import checkpoint_fingerprint, train, validate
+from symmotor.model import arm as arm_mod
+from symmotor.model.arm import Arm
+from symmotor.model.simulate import rms_error
+from symmotor.model.trajectory import min_jerk
+from symmotor.networks.kinematics import KinematicParams, load_models
+from symmotor.recipes import (CONTROLLER_WORKSPACE, empty_module, sizes,
                               task_controller, thesis_task)
+from symmotor.reproduce.sweep import parse_seeds
 
 #: The reach whose loop instability is analysed: target 2 (index 1), up-right.
 TARGET = 2
@@ -93,31 +92,6 @@ TIMES = np.round(np.arange(0.2, 0.8 + 1e-9, 0.05), 6)
 
 def _log(msg):
     print(msg, file=sys.stderr, flush=True)
-
-
-def parse_seeds(text):
-    """Seeds from ``"0-19"``, ``"0,1,6"`` or a mix (``"0-3,7"``).
-
-    Parameters
-    ----------
-    text : str
-        Comma-separated seeds and inclusive ranges.
-
-    Returns
-    -------
-    list of int
-    """
-    out = []
-    for part in text.split(","):
-        part = part.strip()
-        if not part:
-            continue
-        if "-" in part:
-            lo, hi = (int(v) for v in part.split("-"))
-            out += list(range(lo, hi + 1))
-        else:
-            out.append(int(part))
-    return out
 
 
 def seed_folders(folders, seeds=None):
@@ -210,7 +184,7 @@ def rebuild(seed_dir, seed):
     """
     ctrl = empty_task1_controller(load_ik(seed_dir, seed))
     spec = thesis_task("task1", seed)
-    fp = fingerprint(ctrl, spec)
+    fp = checkpoint_fingerprint(ctrl, spec)
     path = Path(seed_dir) / "checkpoints" / f"{spec.name}-{fp}.npz"
     if not path.exists():
         others = sorted(p.name for p in path.parent.glob(f"{spec.name}-*.npz"))

@@ -26,19 +26,16 @@ README's sweeps).
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from symmotor.control.gating import neg_log_likelihood  # noqa: E402
-from symmotor.recipes import single_module_task, thesis_task  # noqa: E402
-from symmotor.reproduce.report import Context  # noqa: E402
-from symmotor.reproduce.sections.gating import initial_z, strategy_for  # noqa: E402
-from symmotor.reproduce.sections.tasks import ik_model, two_module_controller  # noqa: E402
+from symmotor.control.gating import neg_log_likelihood
+from symmotor.recipes import single_module_task, thesis_task
+from symmotor.reproduce.report import Context
+from symmotor.reproduce.sections.gating import initial_z, strategy_for
+from symmotor.reproduce.sections.tasks import ik_model, two_module_controller
 
 
 def evidence_rows(ctx, strategy, n_sets):

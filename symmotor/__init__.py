@@ -28,8 +28,9 @@ from symmotor.analysis.continuation import (continue_equilibria, continue_fixed_
 from symmotor.analysis.cyclemap import CycleMap, cycle_spectrum, lambda_fixed_point
 from symmotor.analysis.stability import eigen_report, find_equilibrium, jacobian
 from symmotor.control.controller import Controller, ControllerParams, Module
-from symmotor.control.gating import (STRATEGIES, Bayes, Consolidating, Cued, Fixed,
-                                     GatingParams, Robust, Softmax, Strategy)
+from symmotor.control.gating import (DEFAULT_STRATEGY, STRATEGIES, Bayes, Consolidating,
+                                     Cued, Fixed, GatingParams, Pooled, Softmax, Strategy,
+                                     get_strategy, register_strategy)
 from symmotor.control.protocol import Block, Protocol
 from symmotor.control.state import ControllerState
 from symmotor.control.training import train, validate
@@ -44,10 +45,11 @@ from symmotor.recipes import (ALPHA, controller_ik, empty_module, sizes, task_co
 
 __all__ = ["AtRestAnalysis", "at_rest_spectrum", "continue_equilibria",
            "continue_fixed_points", "continue_special_point", "CycleMap", "cycle_spectrum",
-           "lambda_fixed_point", "eigen_report", "find_equilibrium", "jacobian", "Controller", "ControllerParams", "Module", "STRATEGIES", "Bayes",
-           "Consolidating", "Cued", "Fixed", "GatingParams", "Robust", "Softmax", "Strategy",
-           "Block",
-           "Protocol", "ControllerState", "train", "validate", "Arm", "NO_FIELD", "Field",
+           "lambda_fixed_point", "eigen_report", "find_equilibrium", "jacobian",
+           "Controller", "ControllerParams", "Module", "DEFAULT_STRATEGY", "STRATEGIES",
+           "Bayes", "Consolidating", "Cued", "Fixed", "GatingParams", "Pooled", "Softmax",
+           "Strategy", "get_strategy", "register_strategy", "Block", "Protocol",
+           "ControllerState", "train", "validate", "Arm", "NO_FIELD", "Field",
            "channel_field", "curl_field", "viscous_field", "ArmParams", "MoveParams",
            "TargetParams", "Plant", "openloop_reaches", "rms_error", "Grid", "RBFNet",
            "ALPHA", "controller_ik", "empty_module", "sizes", "task_controller",

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from symmotor.control.controller import Controller, ControllerParams, Module
+from symmotor.control.gating import DEFAULT_STRATEGY
 from symmotor.control.protocol import Block
 from symmotor.control.training import train
 from symmotor.model.arm import Arm
@@ -137,9 +138,10 @@ def controller_ik(models_dir, seed=0, quick=False, progress=None):
     return controller_kinematics(models_dir, seed, quick, progress).ik
 
 
-def task_controller(modules, ik, lam, sig2, strategy="softmax", alpha_fd=ALPHA.tasks_fd,
-                    **kwargs):
+def task_controller(modules, ik, lam, sig2, strategy=DEFAULT_STRATEGY,
+                    alpha_fd=ALPHA.tasks_fd, **kwargs):
     """A controller of the tasks: the learned ``ik``, ``alpha_fd`` (the tasks' reading by
+    default), the gating ``strategy`` (:data:`~symmotor.control.gating.DEFAULT_STRATEGY` by
     default) and the thesis's other constants; ``kwargs`` go to
     :class:`~symmotor.control.controller.Controller` (e.g. ``plant``)."""
     return Controller(modules, ik=ik, params=ControllerParams(alpha_fd=alpha_fd),

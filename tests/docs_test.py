@@ -23,11 +23,14 @@ SUBPACKAGES = ("model", "networks", "control", "analysis")
 @pytest.mark.parametrize("pkg", SUBPACKAGES)
 def test_every_module_has_an_api_entry(pkg):
     page = (API / f"{pkg}.md").read_text()
-    modules = sorted(p.stem for p in (ROOT / "symmotor" / pkg).glob("*.py")
-                     if p.stem != "__init__")
+    root = ROOT / "symmotor" / pkg
+    # Modules and subpackages by dotted name below the package ("gating",
+    # "paradigms", "paradigms.trials").
+    modules = sorted(".".join(p.relative_to(root).with_suffix("").parts).removesuffix(
+        ".__init__") for p in root.rglob("*.py") if p != root / "__init__.py")
     missing = [m for m in modules if f"::: symmotor.{pkg}.{m}\n" not in page + "\n"]
     stale = [line for line in page.splitlines() if line.startswith("::: ")
-             and line[4:].strip().rsplit(".", 1)[-1] not in modules]
+             and line[4:].strip().removeprefix(f"symmotor.{pkg}.") not in modules]
     assert not missing, f"docs/api/{pkg}.md lacks ::: entries for {missing}"
     assert not stale, f"docs/api/{pkg}.md documents modules that no longer exist: {stale}"
 

@@ -19,7 +19,7 @@ def _eval(strategy, fn, n=2, dt=None, err=(0.4, 2.5), lam=(0.7, 0.3), cue=1.0):
 
 @pytest.mark.parametrize("name", sorted(gating.STRATEGIES))
 def test_step_is_first_order_consistent_with_rates(name):
-    s = gating.get(name)
+    s = gating.get_strategy(name)
     rates, _ = _eval(s, "rates")
     for dt in (1e-3, 1e-5):
         new, x0 = _eval(s, "step", dt=dt)
@@ -30,7 +30,7 @@ def test_step_is_first_order_consistent_with_rates(name):
 
 @pytest.mark.parametrize("name", sorted(gating.STRATEGIES))
 def test_step_keeps_responsibilities_on_the_simplex_for_large_errors(name):
-    s = gating.get(name)
+    s = gating.get_strategy(name)
     if name == "fixed":
         pytest.skip("fixed responsibilities do not move")
     (lam, _, _), _ = _eval(s, "step", dt=0.005, err=(1e3, 1e-3))
@@ -38,10 +38,10 @@ def test_step_keeps_responsibilities_on_the_simplex_for_large_errors(name):
 
 
 def test_bayes_rate_drives_lambda_toward_the_better_module():
-    s = gating.get("bayes")
+    s = gating.get_strategy("bayes")
     (dlam, _, _), _ = _eval(s, "rates", err=(0.1, 3.0), lam=(0.5, 0.5))
     assert dlam[0] > 0 > dlam[1]
-    (dlam, _, _), _ = _eval(gating.get("softmax"), "rates", err=(0.1, 3.0), lam=(0.5, 0.5))
+    (dlam, _, _), _ = _eval(gating.get_strategy("softmax"), "rates", err=(0.1, 3.0), lam=(0.5, 0.5))
     assert dlam[0] > 0 > dlam[1]
 
 
@@ -54,7 +54,7 @@ def test_pooled_and_shared_scales_give_the_evidence_to_the_better_predictor():
     lam, sig2, sq_err = ca.DM([0.9, 0.1]), ca.DM([2.3, 10.0]), ca.DM([5.0, 1.0])
     z = ca.DM.zeros(2)
     def dlam(name, sq_err, z):
-        return np.asarray(gating.get(name).rates(lam, sig2, sq_err, z, 0.0)[0]).ravel()
+        return np.asarray(gating.get_strategy(name).rates(lam, sig2, sq_err, z, 0.0)[0]).ravel()
     assert dlam("consolidating", sq_err, z)[0] > 0 > dlam("shared", sq_err, z)[0]
     # equal errors: no evidence on the shared scale, only the switching prior acts
     np.testing.assert_allclose(dlam("shared", ca.DM([3.0, 3.0]), z),
@@ -120,7 +120,7 @@ def _gains(strategy, lam, z, sq_err, sig2=(1.0, 1.0)):
 
 def test_novelty_lets_a_new_module_learn_what_no_other_module_explains():
     """Module 1 trained (z = 500), module 2 new (z = 0), module 1 responsible."""
-    nov, cons = gating.get("novelty"), gating.get("consolidating")
+    nov, cons = gating.get_strategy("novelty"), gating.get_strategy("consolidating")
     lam, z = [0.99, 0.01], [500.0, 0.0]
     # a new context: neither module explains the sample (both errors large)
     g, fd, var = _gains(nov, lam, z, [20.0, 30.0])
@@ -142,7 +142,7 @@ def test_forward_gain_is_the_learning_gain_itself_unless_a_strategy_says_otherwi
     checkpoint fingerprint) is unchanged for the strategies that do not override it."""
     syms = [ca.SX.sym(k, 2) for k in "lzqs"]
     for name in sorted(gating.STRATEGIES):
-        s = gating.get(name)
+        s = gating.get_strategy(name)
         gain = s.learning_gain(*syms)
         same = s.fd_learning_gain(*syms, gain) is gain
         assert same == (name != "novelty"), name

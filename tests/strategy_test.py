@@ -8,7 +8,7 @@ from symmotor.control import gating
 from symmotor.control.controller import Controller
 from symmotor.control.gating import GatingParams, Softmax, Strategy, soft_max
 from symmotor.control.protocol import Block
-from symmotor.control.training import fingerprint
+from symmotor.control.training import checkpoint_fingerprint
 from symmotor.model.params import MoveParams, TargetParams
 from symmotor.recipes import empty_module
 
@@ -40,7 +40,7 @@ def registered(monkeypatch):
     """Tempered registered for the test only."""
     monkeypatch.setitem(gating.STRATEGIES, Tempered.name, Tempered)
     monkeypatch.delitem(gating.STRATEGIES, Tempered.name)
-    gating.register(Tempered)
+    gating.register_strategy(Tempered)
     return gating.STRATEGIES
 
 
@@ -50,7 +50,7 @@ def test_the_registry_holds_the_provided_strategies():
         assert issubclass(cls, Strategy) and cls.name == name
     assert "tempered" not in gating.STRATEGIES
     with pytest.raises(TypeError, match="Strategy subclass"):
-        gating.register(int)
+        gating.register_strategy(int)
 
 
 @pytest.mark.parametrize("cls", CLASSES, ids=IDS)
@@ -94,17 +94,17 @@ def test_repr_shows_every_constant(cls):
 
 @pytest.mark.parametrize("cls", CLASSES, ids=IDS)
 def test_get_by_name_class_and_instance(cls, registered):
-    by_name = gating.get(cls.name)
+    by_name = gating.get_strategy(cls.name)
     assert type(by_name) is cls and by_name.params == GatingParams(**cls.defaults)
-    assert gating.get(cls.name, GatingParams(kappa=5.0)).params.kappa == 5.0
-    by_cls = gating.get(cls, GatingParams(tau_sigma=7.0))
+    assert gating.get_strategy(cls.name, GatingParams(kappa=5.0)).params.kappa == 5.0
+    by_cls = gating.get_strategy(cls, GatingParams(tau_sigma=7.0))
     assert type(by_cls) is cls and by_cls.params.tau_sigma == 7.0
     inst = cls(usage_scale=300.0)
-    assert gating.get(inst) is inst
+    assert gating.get_strategy(inst) is inst
     with pytest.raises(ValueError, match="carries its own"):
-        gating.get(inst, GatingParams())
+        gating.get_strategy(inst, GatingParams())
     with pytest.raises(ValueError, match=r"unknown gating strategy 'nope'.*'tempered'"):
-        gating.get("nope")
+        gating.get_strategy("nope")
 
 
 def _step_function(s, n):
@@ -157,9 +157,9 @@ def test_controller_accepts_the_instance_and_fingerprints_its_constants(cls):
     block = Block("b", reaches=3, targets=TargetParams(n=3))
     other = (Tempered(temperature=3.0) if cls is Tempered
              else s.with_params(usage_scale=151.0))
-    fp = fingerprint(_controller(s), block)
-    assert fingerprint(_controller(s), block) == fp  # the same set-up, the same file
-    assert fingerprint(_controller(other), block) != fp
+    fp = checkpoint_fingerprint(_controller(s), block)
+    assert checkpoint_fingerprint(_controller(s), block) == fp  # same set-up, same file
+    assert checkpoint_fingerprint(_controller(other), block) != fp
 
 
 def test_the_user_constant_acts_in_the_controller():

@@ -17,7 +17,7 @@ compiled code; only the per-step diagnostics leave it.
 
 Recipe
 ------
-1. Build modules (:func:`symmotor.recipes.task_module` or ``Module(fd_net, id_net)``) and
+1. Build modules (:func:`symmotor.recipes.empty_module` or ``Module(fd_net, id_net)``) and
    a plant (:class:`~symmotor.model.plant.Plant`, the curl field by default).
 2. ``ctrl = Controller([module], ik=ik_net, strategy=Softmax(), plant=plant)``.
 3. ``ctrl.run_move(start, goal, field={"b_c": 40.0})`` simulates and learns one reach;
@@ -157,7 +157,8 @@ class Controller:
         Learning constants.
     strategy : Strategy or str
         Gating strategy instance (it carries its constants) or a registered name (see
-        :mod:`symmotor.control.gating`); ``"softmax"`` is the thesis's.
+        :mod:`symmotor.control.gating`); by default
+        :data:`~symmotor.control.gating.DEFAULT_STRATEGY`, the thesis's soft-max.
     plant : Plant
         The arm and its force field (the curl field by default).
     move : MoveParams
@@ -184,14 +185,14 @@ class Controller:
     ((240, 2), 'b_c')
     """
 
-    def __init__(self, modules, ik=None, params=None, strategy="softmax", plant=None,
-                 move=None, lam=None, sig2=None, z=None):
+    def __init__(self, modules, ik=None, params=None, strategy=gating_mod.DEFAULT_STRATEGY,
+                 plant=None, move=None, lam=None, sig2=None, z=None):
         if not modules:
             raise ValueError("a controller needs at least one module")
         self.modules = list(modules)
         self._ik = ik
         self._params = params or ControllerParams()
-        self._strategy = gating_mod.get(strategy)
+        self._strategy = gating_mod.get_strategy(strategy)
         self._plant = plant or Plant()
         self._move = move or MoveParams()
         if not isinstance(self._params, ControllerParams):

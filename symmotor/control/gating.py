@@ -7,16 +7,17 @@ analysed alike.
 
 Recipe
 ------
-1. Take a provided strategy: ``Softmax()`` (the thesis's), ``Fixed()``, ``Bayes()``,
-   ``Consolidating(usage_scale=200)``, ``Pooled()`` (the default of the reproduction),
-   ``Cued()``, or one of the variants tried as remedies (``Shared``, ``Robust``,
-   ``Calibrated``, ``Novelty``); constants are keyword arguments (fields of
+1. Take a provided strategy: ``Softmax()`` (the thesis's, :data:`DEFAULT_STRATEGY`),
+   ``Fixed()``, ``Bayes()``, ``Consolidating(usage_scale=200)``, ``Pooled()`` (the one
+   the ``task3_stable`` section reports), ``Cued()``, or one of the variants of
+   :class:`Consolidating` in :mod:`symmotor.control.gating_variants` (``Shared``,
+   ``Robust``, ``Calibrated``, ``Novelty``); constants are keyword arguments (fields of
    :class:`GatingParams`; unknown keywords raise ``TypeError``).
 2. Or subclass one and override :meth:`Strategy.rates` (and :meth:`Strategy.step` if the
    Euler step of the rates is not what you want); a subclass may add constants of its own
    in ``__init__``.
-3. Pass the instance to :class:`~symmotor.control.controller.Controller`; names
-   (:func:`get`) remain a convenience.
+3. Pass the instance to :class:`~symmotor.control.controller.Controller`; a registered
+   name (:func:`get_strategy`) works too.
 
 Examples
 --------
@@ -40,22 +41,25 @@ import numpy as np
 from symmotor.model.params import check_positive
 
 __all__ = ["GatingParams", "Strategy", "Softmax", "Fixed", "Bayes", "Consolidating", "Pooled",
-           "Shared", "Cued", "Robust", "Calibrated", "Novelty", "STRATEGIES", "register", "get",
+           "Cued", "DEFAULT_STRATEGY", "STRATEGIES", "register_strategy", "get_strategy",
            "soft_max", "neg_log_likelihood", "pooled_variance", "competence", "competent_use"]
 
+#: The registry of strategies by name, filled by :func:`register_strategy` (the variants
+#: of :mod:`symmotor.control.gating_variants` are added when :mod:`symmotor.control` is
+#: imported).
 STRATEGIES: dict = {}
 
 
-def register(cls):
+def register_strategy(cls):
     """Class decorator adding a :class:`Strategy` subclass to :data:`STRATEGIES` under
     ``cls.name``."""
     if not (isinstance(cls, type) and issubclass(cls, Strategy)):
-        raise TypeError(f"register expects a Strategy subclass, got {cls!r}")
+        raise TypeError(f"register_strategy expects a Strategy subclass, got {cls!r}")
     STRATEGIES[cls.name] = cls
     return cls
 
 
-def get(strategy, params=None):
+def get_strategy(strategy, params=None):
     """A strategy instance from a name, a :class:`Strategy` subclass or an instance.
 
     Parameters
@@ -254,7 +258,7 @@ class Strategy:
         return lam + dt * dlam, sig2 + dt * dsig2, z + dt * dz
 
 
-@register
+@register_strategy
 class Softmax(Strategy):
     """The thesis's filtered soft-max gating, (5.4)-(5.6).
 
@@ -271,6 +275,12 @@ class Softmax(Strategy):
         return dlam, _variance_rate(lam, sig2, sq_err, p), z
 
 
+#: The default gating strategy, a registered name: the thesis's soft-max (:class:`Softmax`),
+#: the strategy of :class:`~symmotor.control.controller.Controller` and
+#: :func:`symmotor.recipes.task_controller` when none is given.
+DEFAULT_STRATEGY = Softmax.name
+
+
 def competence(sq_err, p):
     """Present competence ``exp(-sq_err_i / (2 competence_sq_err))`` in [0, 1]."""
     return ca.exp(-sq_err / (2 * p.competence_sq_err))
@@ -281,7 +291,7 @@ def competent_use(lam, sq_err, p):
     return lam * competence(sq_err, p)
 
 
-@register
+@register_strategy
 class Fixed(Strategy):
     """Responsibilities held constant (tasks 1 and 2: one module, lambda = 1); the
     variances still follow (5.6), as the thesis computed them for tasks 3 and 4. The state
@@ -319,7 +329,7 @@ def _bayes_rate(lam, e, prior, p):
     return p.kappa * lam * (ebar - e) + p.switch_rate * (prior - lam)
 
 
-@register
+@register_strategy
 class Bayes(Strategy):
     """Competitive modules with a movement-integrated likelihood and an HMM prior.
 
@@ -383,7 +393,7 @@ class Bayes(Strategy):
         return lam2, sig2 + dt * dsig2, z + dt * self._z_rate(lam, z, cue, sq_err, sig2)
 
 
-@register
+@register_strategy
 class Consolidating(Bayes):
     """:class:`Bayes` plus consolidation (thesis 9.2): module i learns at the rate
     ``lam_i ** gate_power / (1 + m_i z_i / usage_scale)`` where
@@ -420,7 +430,7 @@ def pooled_variance(lam, sig2):
     return ca.dot(lam, sig2)
 
 
-@register
+@register_strategy
 class Pooled(Consolidating):
     """:class:`Consolidating` whose likelihood takes each module's variance only as far
     as the module's experience supports it.
@@ -442,8 +452,8 @@ class Pooled(Consolidating):
     module that predicts better (MOSAIC's single scaling parameter: Haruno, Wolpert and
     Kawato 2001); an experienced one (``z_i >> usage_scale``) on its own noise level, as
     in :class:`Consolidating`. The variances, learning gates and consolidation are those
-    of :class:`Consolidating`; the constants (``defaults``) were chosen once over seeds
-    0-19 of task 3 (README, Retention across seeds). A trained module whose variance is
+    of :class:`Consolidating`; the constants (``defaults``) are those selected on seeds 0-19
+    of task 3 (README, Retention across seeds). A trained module whose variance is
     far below the pool and whose use is not recorded (``z_i`` small) is judged on the
     pool instead of its own noise, so the evidence against it accumulates slowly: in the
     two-context toy (:mod:`symmotor.control.toy`, no use recorded) it keeps the new
@@ -469,140 +479,7 @@ class Pooled(Consolidating):
         return neg_log_likelihood(sq_err, s)
 
 
-@register
-class Shared(Pooled):
-    """:class:`Pooled` with every module treated as new: each module's error is measured
-    on one scale, :func:`pooled_variance`::
-
-        e_i = sq_err_i / (2 sigbar^2)
-
-    The first form of :class:`Pooled` (its constants), kept with its results: it ends the
-    swaps of task 3, but between two trained modules it discards what their own variances
-    say.
-    """
-
-    name = "shared"
-
-    def evidence(self, lam, sig2, sq_err, z):
-        """``sq_err_i / (2 sigbar^2)``: the errors on the common scale."""
-        return sq_err / (2 * pooled_variance(lam, sig2))
-
-
-@register
-class Robust(Consolidating):
-    """:class:`Consolidating` with a robust noise estimate: a module's variance learns only
-    from the data it explains.
-
-    The filtered variance of (5.6) is gated by the responsibility alone, so a module that
-    stays responsible when a new context arrives learns the new, large errors as its noise
-    (its variance inflates), and a module with a large variance explains more data: it
-    keeps the new context and is re-trained on it. Here each error also counts in
-    proportion to the probability that it is an inlier of the module's own noise, the
-    present :func:`competence` ``c_i`` (robust M-estimation: a weight that vanishes for
-    outliers, Huber 1981; the same weighting as an outlier-robust Kalman filter)::
-
-        dsig2_i = lam_i c_i / tau_sigma (-sig2_i + alpha sq_err_i)
-
-    Responsibilities, learning gates and consolidation are those of
-    :class:`Consolidating`; only the variances differ."""
-
-    name = "robust"
-
-    def variance_rate(self, lam, sig2, sq_err, z):
-        """(5.6) gated by the competent use ``lam_i c_i``."""
-        return _variance_rate(lam * self.competence(sq_err, sig2), sig2, sq_err, self.params)
-
-
-@register
-class Novelty(Consolidating):
-    """:class:`Consolidating` in which an inexperienced module also learns, in its forward
-    model and its noise level, from data that no other module explains.
-
-    Under the responsibility gate alone a new, empty module never learns a new context
-    while a trained module keeps the responsibility (``lam ~ 0.007``, gated by
-    ``lam ** gate_power``): the trained module is then re-trained on the new context.
-    Context inference with creation of new contexts (COIN, Heald, Lengyel and Wolpert
-    2021) instead infers a new context when the data are not explained by the known ones,
-    and learns the new context's model from them. Here the unused module plays the new
-    context: with ``c_j`` the present :func:`competence` of module j and ``z_i`` its
-    competent use,
-
-        nu_i = prod_{j != i} (1 - c_j)          no other module explains the sample
-        f_i  = 1 / (1 + z_i / usage_scale)      module i is inexperienced
-        forward-model gate:  g_i + (1 - g_i) nu_i f_i
-        variance gate:       lam_i + (1 - lam_i) nu_i f_i   (in (5.6))
-
-    with ``g_i`` the consolidating gate (:meth:`Consolidating.learning_gain`). The
-    forward model and the variance of module i thus learn the unexplained data as they
-    would if module i were responsible, so the evidence can turn to it; its inverse model
-    (whose output enters the arm only in proportion to ``lam_i``, so that it must not
-    learn a feedback error it cannot act on) keeps ``g_i``. A module that explains the
-    data (``c_j ~ 1``) or is experienced (``z_i >> usage_scale``) is not affected; with
-    one module ``nu = 1`` and the gate is 1 (the module is then responsible anyway)."""
-
-    name = "novelty"
-
-    def _novel(self, sq_err, sig2, z):
-        """``nu_i f_i``: the sample is explained by no other module, module i is new."""
-        miss = 1 - self.competence(sq_err, sig2)
-        n = miss.numel()
-        others = [1] * n
-        for i in range(n):
-            for j in range(n):
-                if j != i:
-                    others[i] = others[i] * miss[j]
-        return ca.vertcat(*others) / (1 + z / self.params.usage_scale)
-
-    def fd_learning_gain(self, lam, z, sq_err, sig2, gain):
-        """``g_i + (1 - g_i) nu_i f_i``."""
-        return gain + (1 - gain) * self._novel(sq_err, sig2, z)
-
-    def variance_rate(self, lam, sig2, sq_err, z):
-        """(5.6) gated by ``lam_i + (1 - lam_i) nu_i f_i``."""
-        gate = lam + (1 - lam) * self._novel(sq_err, sig2, z)
-        return _variance_rate(gate, sig2, sq_err, self.params)
-
-
-@register
-class Calibrated(Consolidating):
-    """:class:`Consolidating` with competence judged against the module's own noise.
-
-    :func:`competence` compares the error with one fixed scale (``competence_sq_err``):
-    a module whose own-context errors are larger than that scale counts as missing its own
-    data, so consolidation (which acts in proportion to the miss) also slows the
-    refinement of the module that is learning the new context. Here the error is measured
-    in units of the module's filtered variance, the noise level it has learned (5.6)::
-
-        c_i = exp(-sq_err_i / (2 noise_multiple sig2_i))
-
-    the Gaussian likelihood ratio of the error under the module's own noise against a
-    perfect prediction, widened by ``noise_multiple``: errors within a module's noise are
-    its own data (it keeps refining them and they count as competent use), errors far
-    beyond it are another context's (consolidation shields the module from them).
-
-    Parameters
-    ----------
-    params : GatingParams, optional
-        Constants (``competence_sq_err`` is not used).
-    noise_multiple : float
-        Width of "within the module's noise", in variances (> 0).
-    **constants
-        Fields of :class:`GatingParams`.
-    """
-
-    name = "calibrated"
-
-    def __init__(self, params=None, noise_multiple=2.0, **constants):
-        super().__init__(params, **constants)
-        check_positive("noise_multiple", noise_multiple)
-        self.noise_multiple = float(noise_multiple)
-
-    def competence(self, sq_err, sig2):
-        """``exp(-sq_err / (2 noise_multiple sig2))``."""
-        return ca.exp(-sq_err / (2 * self.noise_multiple * sig2))
-
-
-@register
+@register_strategy
 class Cued(Bayes):
     """:class:`Bayes` with a MOSAIC responsibility predictor fed by a context cue.
 

@@ -49,7 +49,7 @@ def two_context_toy(strategy, train_s=200.0, eval_s=20.0, dt=0.005, alpha=0.5,
         ``weights`` (the two modules' weights after training), ``module1_drift``
         (distance of module 1's weights from ``W_A``).
     """
-    s = gating.get(strategy, params)
+    s = gating.get_strategy(strategy, params)
     lam_s, sig_s, err_s = ca.SX.sym("lam", 2), ca.SX.sym("sig2", 2), ca.SX.sym("err", 2)
     z_s, cue = ca.SX.sym("z", s.n_state(2)), ca.SX.sym("cue")
     step = ca.Function("toy_gate", [lam_s, sig_s, err_s, z_s, cue],

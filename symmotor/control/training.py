@@ -59,7 +59,7 @@ from symmotor.networks.rbf import DomainStats
 from symmotor.util.codegen import kernel_mode
 from symmotor.util.io import file_lock
 
-__all__ = ["train", "validate", "fingerprint", "perpendicular_error"]
+__all__ = ["train", "validate", "checkpoint_fingerprint", "perpendicular_error"]
 
 
 def perpendicular_error(x, start, goal):
@@ -70,7 +70,7 @@ def perpendicular_error(x, start, goal):
     return (d[0] * rel[:, 1] - d[1] * rel[:, 0]) / max(np.linalg.norm(d), 1e-12)
 
 
-def fingerprint(ctrl: Controller, block: Block, previous=""):
+def checkpoint_fingerprint(ctrl: Controller, block: Block, previous=""):
     """Hash of everything that determines training ``block`` on ``ctrl`` from its present
     state, chained to the fingerprint ``previous`` of the blocks before it."""
     h = hashlib.sha256(previous.encode())
@@ -231,7 +231,7 @@ def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after
     for net in _nets(ctrl).values():   # counts of this training run (module docstring)
         net.stats = DomainStats()
     for block in blocks:
-        fp = fingerprint(ctrl, block, fp)
+        fp = checkpoint_fingerprint(ctrl, block, fp)
         path = None if folder is None else folder / f"{block.name}-{fp}.npz"
         if budget is not None and budget <= 0:
             hist = _resume(ctrl, path, fp, progress) or _empty_history()

@@ -17,9 +17,9 @@ nets; quick mode: 729-node forward nets and fewer points):
    ``task3_stable`` modules, the map of the gating state over one cycle of the 8
    centre-out reaches (the controller's compiled 5 ms steps, (5.4)-(5.6)) is a function of
    the state and of ``b_c``; its fixed points (the periodic gating regimes) are continued
-   in ``b_c`` from both ends of [0, 60] N s/m, for the default strategy and the thesis's
-   soft-max: which module is responsible at each field strength, folds, hysteresis, and a
-   direct simulation of a slow ramp of the field up and down.
+   in ``b_c`` from both ends of [0, 60] N s/m, for consolidation (:data:`MAP_STRATEGIES`)
+   and the thesis's soft-max: which module is responsible at each field strength, folds,
+   hysteresis, and a direct simulation of a slow ramp of the field up and down.
 3. The learning loop. The 5 ms feedback-error loop (7.7) around the linearised arm at
    home (:func:`symmotor.analysis.armlinear.feedback_error_step_limit`) as a map of
    ``(arm state, command)`` with parameters ``(alpha_id, b_c)``: its stability boundary is
@@ -59,8 +59,8 @@ B_MAX = 60.0
 #: ``b_c`` is continued in units of 10 N s/m (so that steps in state and parameter are
 #: commensurate); ``alpha_id`` in units of 0.01.
 B_UNIT, ALPHA_UNIT = 10.0, 0.01
-#: The strategies of map 2: consolidation (the default before the pooled-variance
-#: likelihood; the README's Bifurcations section reports its maps) and the thesis's soft-max.
+#: The strategies of map 2, named: consolidation (the README's Bifurcations section reports
+#: its maps) and the thesis's soft-max.
 MAP_STRATEGIES = ("consolidating", "softmax")
 #: Neimark-Sacker points with a smaller angle [rad] are a multiplier pair at 1 (map 2).
 THETA_MIN = 1e-2

@@ -23,8 +23,11 @@ from symmotor.util.plotting import plt
 #: |mu| up to 1 + NEUTRAL_TOL counts as neutral (finite-difference monodromy products).
 NEUTRAL_TOL = 1e-2
 
-#: Strategies compared in ``task3_stable``; the first is the default ("best").
-STRATEGIES = ("pooled", "consolidating", "bayes", "cued", "softmax")
+#: Strategies compared in ``task3_stable``, in report order. The first,
+#: :class:`~symmotor.control.gating.Pooled`, is the section's result (``strategy``) and the
+#: one ``alternating`` and the learning-on cycle maps run beside the thesis's soft-max: of
+#: these it retains both contexts on the most seeds (README, Retention across seeds).
+TASK3_STRATEGIES = ("pooled", "consolidating", "bayes", "cued", "softmax")
 
 
 def initial_z(strategy, task1_use):
@@ -46,7 +49,7 @@ def strategy_for(ctx, name):
     bad = sorted(set(over) - names)
     if bad:
         raise ValueError(f"unknown gating option(s) {bad}; known: {sorted(names)}")
-    return gating.get(name).with_params(**over)
+    return gating.get_strategy(name).with_params(**over)
 
 
 #: The two validation contexts of task 3: (name, curl gain b_c, cue).
@@ -182,7 +185,9 @@ def trace_figure(rows, references, title):
 @section("task3_stable", title="Task 3 with gating that retains two behaviours", order=56,
          options=("strategy", "gating.*", "cycle_proof", "trace"), after=("task1", "task2"))
 def task3_stable(ctx):
-    """Task 3 (task-1 module + empty module, curl field) with each gating strategy.
+    """Task 3 (task-1 module + empty module, curl field) with each gating strategy of
+    :data:`TASK3_STRATEGIES` (or the one of ``--set strategy=NAME``); the first is the
+    reported one.
 
     ``--set cycle_proof=off`` skips the learning-on cycle maps (the costliest part; for
     sweeps that run them on a subset of seeds). ``--set trace=on`` records every set of
@@ -192,7 +197,7 @@ def task3_stable(ctx):
     proof = ctx.options.get("cycle_proof", "on") == "on"
     traced = ctx.options.get("trace", "off") == "on"
     chosen = ctx.options.get("strategy")
-    names = [chosen] if chosen else list(STRATEGIES)
+    names = [chosen] if chosen else list(TASK3_STRATEGIES)
     unknown = [n for n in names if n not in gating.STRATEGIES]
     if unknown:
         raise ValueError(f"unknown strategy {unknown}; known: {sorted(gating.STRATEGIES)}")
@@ -273,7 +278,7 @@ def task3_stable(ctx):
              "module alone. Stability: the map of lambda over one cycle of the 8 reaches "
              "(weights frozen, sigma^2 held) iterated to its fixed point; its multiplier "
              "(log-odds coordinates) inside the unit circle means a stable periodic regime "
-             "of the gating. For the default strategy and the thesis's soft-max, also the "
+             "of the gating. For the reported strategy and the thesis's soft-max, also the "
              "cycle map of the whole slow state with learning on (boundary layers off, so "
              "that it is differentiable): the most active modes (largest |mu - 1|, Arnoldi "
              "on monodromy-vector products) and the whole (lambda, sigma^2) block; weight "
@@ -295,7 +300,7 @@ def alternating(ctx):
     field of task 4) with learning on, from the task-3 modules of each strategy."""
     t0 = time.time()
     chosen = ctx.options.get("strategy")
-    names = [chosen] if chosen else [STRATEGIES[0], "softmax"]
+    names = [chosen] if chosen else [TASK3_STRATEGIES[0], "softmax"]
     block_moves = 16 if ctx.quick else 48
     out = {"blocks": [b[0] for b in BLOCKS], "block_moves": block_moves, "strategies": {}}
     refs = _references(ctx)

@@ -197,7 +197,9 @@ def task2(ctx):
 
 def two_module_controller(ctx, lam0, second_from_task2, strategy="softmax"):
     """Module 1 from task 1 and module 2 from task 2 (or empty, sigma^2 = 10), as tasks
-    3 and 4 start (section 7.5.2)."""
+    3 and 4 start (section 7.5.2), gated by the thesis's soft-max unless ``strategy`` says
+    otherwise: the thesis ran tasks 3 and 4 with it, so it is named here rather than taken
+    from :data:`~symmotor.control.gating.DEFAULT_STRATEGY`."""
     c1 = _single(ctx, "task1")[0]
     if second_from_task2:
         c2 = _single(ctx, "task2")[0]
