@@ -75,3 +75,32 @@ ax.set_xlabel("reach within block")
 ax.set_ylabel("max perpendicular error [mm]")
 ax.legend()
 plt.show()
+
+# %% [markdown]
+# ## Is each reach of the trained controller stable?
+#
+# `reach_stability` linearises the learned closed loop along the desired path of one
+# reach (the arm under `u = psi_k(x_d) + sum_i lam_i W_i g_id(x, xdot, x_d)`, weights
+# frozen): the frozen-time eigenvalues, the growth of the time-varying linearisation over
+# the reach, and the largest real part again with each of the inverse nets' feedback
+# paths cut (hand position, hand velocity, the learned weights altogether), which names
+# the path that destabilises an unstable reach. `train(..., monitor=sm.ReachMonitor())`
+# runs the same frozen-time check after every learning reach and records (and prints)
+# the reaches that came out unstable.
+
+# %%
+import numpy as np
+
+starts, goals = protocol.blocks[1].pairs()
+reports = [sm.reach_stability(ctrl, a, g, field=context) for a, g in zip(starts[:3], goals[:3])]
+for g, rep in zip(goals, reports):
+    print(np.round(g, 3), rep.summary())
+
+fig, ax = plt.subplots(figsize=(6, 3))
+for g, rep in zip(goals, reports):
+    ax.plot(rep.times, rep.eigenvalues[:, 0].real, label=f"to {np.round(g, 2)}")
+ax.axhline(0, color="k", lw=0.5)
+ax.set_xlabel("time on the desired path [s]")
+ax.set_ylabel("largest Re of the loop [1/s]")
+ax.legend()
+plt.show()

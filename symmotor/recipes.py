@@ -139,13 +139,20 @@ def controller_ik(models_dir, seed=0, quick=False, progress=None):
 
 
 def task_controller(modules, ik, lam, sig2, strategy=DEFAULT_STRATEGY,
-                    alpha_fd=ALPHA.tasks_fd, **kwargs):
+                    alpha_fd=ALPHA.tasks_fd, params=None, **kwargs):
     """A controller of the tasks: the learned ``ik``, ``alpha_fd`` (the tasks' reading by
     default), the gating ``strategy`` (:data:`~symmotor.control.gating.DEFAULT_STRATEGY` by
-    default) and the thesis's other constants; ``kwargs`` go to
+    default) and the thesis's other constants; ``params`` (a
+    :class:`~symmotor.control.controller.ControllerParams`, e.g. other step sizes) replaces
+    all the learning constants, ``alpha_fd`` included; ``kwargs`` go to
     :class:`~symmotor.control.controller.Controller` (e.g. ``plant``)."""
-    return Controller(modules, ik=ik, params=ControllerParams(alpha_fd=alpha_fd),
-                      strategy=strategy, lam=lam, sig2=sig2, **kwargs)
+    if params is None:
+        params = ControllerParams(alpha_fd=alpha_fd)
+    elif alpha_fd != ALPHA.tasks_fd:
+        raise ValueError(f"task_controller: give alpha_fd={alpha_fd!r} inside params, not "
+                         f"beside it")
+    return Controller(modules, ik=ik, params=params, strategy=strategy, lam=lam, sig2=sig2,
+                      **kwargs)
 
 
 def thesis_task(task, seed=0, quick=False, **changes):

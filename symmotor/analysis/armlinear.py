@@ -51,7 +51,7 @@ from symmotor.model.plant import Plant
 
 __all__ = ["arm_linearisation", "WorkspacePoles", "arm_poles_over_workspace",
            "CriticalGain", "critical_curl_gain", "LearningLoopLimit",
-           "feedback_error_step_limit"]
+           "feedback_error_step_limit", "StepSizes", "propose_step_sizes"]
 
 
 @functools.lru_cache(maxsize=16)
@@ -406,3 +406,96 @@ def feedback_error_step_limit(g_norm2, plant=None, posture_q=(0.0, 1.5), field=N
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if rho(mid) < 1 else (lo, mid)
     return LearningLoopLimit(hi, float(g_norm2), probe)
+
+
+@dataclass(frozen=True, eq=False)
+class StepSizes:
+    """Step sizes proposed by :func:`propose_step_sizes`.
+
+    Attributes
+    ----------
+    alpha_id : float
+        Inverse-model step: ``margin`` times the smallest feedback-error loop limit over
+        the reach end points.
+    alpha_fd : float
+        Forward-model step: one update removes the fraction ``fd_fraction`` of the error at
+        the end point with the largest ``||g_fd||^2``.
+    limits : list of dict
+        Per end point: ``x`` [m], ``g_id_norm2``, ``alpha_limit`` (None: stable to 1),
+        ``g_fd_norm2``.
+    """
+
+    alpha_id: float
+    alpha_fd: float
+    limits: list
+
+    def to_dict(self):
+        """JSON-safe form."""
+        return {"alpha_id": self.alpha_id, "alpha_fd": self.alpha_fd,
+                "limits": list(self.limits)}
+
+
+def propose_step_sizes(ctrl, points, field=None, margin=0.5, fd_fraction=0.076):
+    """Step sizes for a controller's nets on a plant, reaches and field of one's own.
+
+    The feedback-error loop (7.7) of the inverse model is stable below the limit of
+    :func:`feedback_error_step_limit`, which depends on the posture, the field and the
+    net's activation norm ``||g_id||^2`` at the hand (at rest: input ``(x, 0, x)``); the
+    proposal keeps ``margin`` of the smallest limit over ``points``. The forward model's
+    step is set so that one update removes ``fd_fraction`` of the error where
+    ``||g_fd||^2`` (input ``(x, 0, u(x))``, ``u`` the controller's kinematic model) is
+    largest: the thesis's tasks use 0.076 (``alpha_fd = 0.02``; its 0.2 removes 76 % and
+    makes the net track rather than model, see "Three choices" of the documentation).
+
+    Parameters
+    ----------
+    ctrl : Controller
+        Its plant, kinematic model and module 0's grids are used.
+    points : array-like, shape (n, 2)
+        Hand positions the reaches start and end at [m] (centre and targets).
+    field : dict, optional
+        Field parameter values of the context to be learned.
+    margin : float
+        Fraction of the smallest loop limit, in (0, 1].
+    fd_fraction : float
+        Fraction of the error one forward update removes, in (0, 1).
+
+    Returns
+    -------
+    StepSizes
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from symmotor.control.controller import Controller
+    >>> from symmotor.recipes import empty_module
+    >>> from symmotor.analysis.armlinear import propose_step_sizes
+    >>> ctrl = Controller([empty_module(3, 3)], lam=[1.0], strategy="fixed")
+    >>> home = np.array([0.0, 0.35])
+    >>> steps = propose_step_sizes(ctrl, [home, home + [0.1, 0.0]], field={"b_c": 40.0})
+    >>> 0 < steps.alpha_id < 0.0087 and 0 < steps.alpha_fd < 0.1
+    True
+    """
+    from symmotor.model.arm import Arm
+    pts = check_finite("points", points).reshape(-1, 2)
+    if not 0 < margin <= 1:
+        raise ValueError(f"margin must be in (0, 1], got {margin!r}")
+    if not 0 < fd_fraction < 1:
+        raise ValueError(f"fd_fraction must be in (0, 1), got {fd_fraction!r}")
+    arm, module = Arm(ctrl.arm_params), ctrl.modules[0]
+    rows = []
+    for x in pts:
+        q = arm.ik(x)
+        g_id = module.id.activations(np.r_[x, 0.0, 0.0, x])
+        u = arm.ik(x) if ctrl.ik is None else ctrl.ik.predict(x)
+        g_fd = module.fd.activations(np.r_[x, 0.0, 0.0, u])
+        g2 = float(np.sum(g_id ** 2))
+        lim = feedback_error_step_limit(g2, plant=ctrl.plant, posture_q=q, field=field,
+                                        dt=ctrl.move.dt, probes=())
+        rows.append({"x": x.tolist(), "g_id_norm2": g2, "alpha_limit": lim.alpha_limit,
+                     "g_fd_norm2": float(np.sum(g_fd ** 2))})
+    finite = [r["alpha_limit"] for r in rows if r["alpha_limit"] is not None]
+    alpha_id = margin * (min(finite) if finite else 1.0)
+    alpha_fd = fd_fraction / max(r["g_fd_norm2"] for r in rows)
+    return StepSizes(float(alpha_id), float(alpha_fd), rows)
+
