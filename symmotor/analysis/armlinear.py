@@ -464,6 +464,14 @@ def propose_step_sizes(ctrl, points, field=None, margin=0.5, fd_fraction=0.076):
     -------
     StepSizes
 
+    Notes
+    -----
+    The limit is the loop's at rest. Along a reach the learned weights can destabilise the
+    arm through the inverse nets' hand-velocity input at smaller steps than this (a
+    property of what was learned, not of the step alone):
+    :func:`symmotor.analysis.reach.reach_stability` tells, and
+    ``train(..., monitor=ReachMonitor())`` flags such reaches while training runs.
+
     Examples
     --------
     >>> import numpy as np
