@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from symmotor.reproduce import bench
-from symmotor.util import codegen
+from symmotor.kernel import build, helpers, inplace
 from symmotor.model.fields import channel_field, curl_field
 from symmotor.model.plant import Plant
 from symmotor.recipes import empty_module
 from reference_controllers import CONFIGS, MOVE, START, assert_same_runs, make
 from symmotor.model.trajectory import targets
 
-jit = pytest.mark.skipif(not codegen.jit_available(), reason="needs a C compiler")
+jit = pytest.mark.skipif(not build.jit_available(), reason="needs a C compiler")
 
 
 @jit
@@ -28,7 +28,7 @@ def test_kernel_and_interpreted_paths_agree(strategy, params):
     a, b = make(strategy, params), make(strategy, params)
     assert_same_runs(a, b, "kernel")
     kernel = b.move_function(jit="kernel")
-    assert isinstance(kernel, codegen.InplaceKernel)
+    assert isinstance(kernel, inplace.InplaceKernel)
     assert len(kernel.weights) == 4  # every weight matrix updated in place
 
 
@@ -74,12 +74,12 @@ def test_tuned_helpers_are_bit_identical():
     args = [np.r_[0.3, 1.5, 0.0, 0.0], *[m.id.W for m in c.modules],
             *[m.fd.W for m in c.modules], c.lam, c.sig2, c.z, np.r_[START, targets()[1]],
             np.zeros((0, 0)), c.hyper({"b_c": 40.0})]
-    plain = codegen.compiled(move, tuned=False)(*args)
-    tuned = codegen.compiled(move, tuned=True)(*args)
+    plain = build.compiled(move, tuned=False)(*args)
+    tuned = build.compiled(move, tuned=True)(*args)
     for p, t in zip(plain, tuned):
         np.testing.assert_array_equal(np.asarray(t), np.asarray(p))
     src = "void casadi_copy(const casadi_real* x, casadi_int n, casadi_real* y) {\n}\n"
-    assert "memmove" in codegen.tuned_helpers(src)
+    assert "memmove" in helpers.tuned_helpers(src)
 
 
 @jit
@@ -89,8 +89,8 @@ def test_kernel_refuses_a_step_that_reads_old_weights_after_the_update():
     W2 = W + 0.5 * ca.mtimes(c, g.T)
     ok = ca.Function("ok", [s, W, t, g, c], [s + ca.mtimes(W2, g), W2],
                      ["s", "W", "t", "g", "c"], ["s_next", "W_next"])
-    k = codegen.InplaceKernel(ok, 0.1, 3)
-    assert k.weights == [(1, 1)] and k.post_out == [0]
+    k = inplace.InplaceKernel(ok, 0.1, 3)
+    assert k.weights == [(1, 1)] and k.cut.post_out == [0]
     sv, Wv, gv, cv = np.array([1.0, 2.0]), np.arange(6.0).reshape(2, 3), np.ones(3), \
         np.array([0.1, -0.2])
     out = k(sv, Wv, gv, cv)
@@ -103,7 +103,7 @@ def test_kernel_refuses_a_step_that_reads_old_weights_after_the_update():
     bad = ca.Function("bad", [s, W, t, g, c], [s + ca.mtimes(W, g) + ca.mtimes(W2, g), W2],
                       ["s", "W", "t", "g", "c"], ["s_next", "W_next"])
     with pytest.raises(ValueError, match="old value"):
-        codegen.InplaceKernel(bad, 0.1, 3)
+        inplace.InplaceKernel(bad, 0.1, 3)
 
 
 @jit

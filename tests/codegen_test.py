@@ -1,5 +1,6 @@
-"""Tests of the compiled-function cache (:mod:`symmotor.util.codegen`): builds on another
-filesystem's TMPDIR, damaged cached libraries, two processes building one library.
+"""Tests of the compiled kernels (:mod:`symmotor.kernel`): the cache (builds on another
+filesystem's TMPDIR, damaged cached libraries, two processes building one library, keys
+that follow the C helper files' bytes) and the fast kernel.
 
 Every compile-and-load runs in a subprocess: a process that loads a damaged library dies of
 a bus error, which must fail the test, not the test run.
@@ -14,7 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from symmotor.util.codegen import jit_available
+from symmotor.kernel.build import FAST_FLAGS, REFERENCE_FLAGS, jit_available, kernel_flags
+from symmotor.kernel.helpers import tuned_helpers
+from symmotor.kernel.inplace import InplaceKernel, step_work
+from symmotor.kernel.rewrite import batched_exp
 from reference_controllers import CONFIGS, assert_same_runs, make
 
 pytestmark = pytest.mark.skipif(not jit_available(), reason="no C compiler")
@@ -23,7 +27,7 @@ SCRIPT = textwrap.dedent("""
     import sys, time
     from pathlib import Path
     import casadi as ca
-    from symmotor.util.codegen import compiled
+    from symmotor.kernel.build import compiled
     scale, gate = float(sys.argv[1]), sys.argv[2]
     if gate:  # wait, so that concurrent processes call compiled() together
         Path(gate + "." + sys.argv[3]).touch()
@@ -127,6 +131,61 @@ def test_two_processes_compile_the_same_function_at_once(tmp_path):
     assert not [p for p in cache.iterdir() if p.name.startswith(".build-")]
 
 
+def _helper_copies(tmp_path, file, old, new):
+    """Two copies of the package's C helper folder: ``same`` unchanged, ``edited`` with
+    ``old`` replaced by ``new`` (once) in helper ``file``."""
+    import shutil
+    from importlib import resources
+    with resources.as_file(resources.files("symmotor.kernel") / "c") as folder:
+        same = shutil.copytree(folder, tmp_path / "same")
+        edited = shutil.copytree(folder, tmp_path / "edited")
+    text = (edited / file).read_text()
+    assert text.count(old) == 1
+    (edited / file).write_text(text.replace(old, new))
+    return same, edited
+
+
+def test_cache_key_follows_the_bytes_of_the_c_helpers(tmp_path):
+    """One changed byte in a comment of a helper gives a new library; an unchanged copy of
+    the helper folder, elsewhere, reuses the package's."""
+    from symmotor.kernel.helpers import HELPERS_ENV
+    cache = tmp_path / "cache"
+    same, edited = _helper_copies(tmp_path, "mtimes_dense.c", "in registers", "in Registers")
+    first = compile_once(cache, 6.0)
+    check_ok(first, 6.0)
+    assert "compiled cgtest" in first.stderr and len(libraries(cache)) == 1
+    again = compile_once(cache, 6.0, **{HELPERS_ENV: str(same)})
+    check_ok(again, 6.0)
+    assert again.stderr == "" and len(libraries(cache)) == 1  # the same key, no build
+    other = compile_once(cache, 6.0, **{HELPERS_ENV: str(edited)})
+    check_ok(other, 6.0)
+    assert "compiled cgtest" in other.stderr and len(libraries(cache)) == 2
+    assert compile_once(cache, 6.0, **{HELPERS_ENV: str(edited)}).stderr == ""
+
+
+def test_kernel_cache_key_follows_the_bytes_of_the_c_helpers(tmp_path, monkeypatch):
+    """The same for the fast kernel and a helper only its driver reads."""
+    from symmotor.kernel.helpers import HELPERS_ENV, helpers
+    same, edited = _helper_copies(tmp_path, "fast_passes.c", "four accumulators",
+                                  "four Accumulators")
+    monkeypatch.setenv("SYMMOTOR_CACHE", str(tmp_path / "cache"))
+    step = _deferrable_step(4)
+    keys, digests = {}, {}
+    for label, folder in (("package", None), ("same", same), ("edited", edited)):
+        if folder is None:
+            monkeypatch.delenv(HELPERS_ENV, raising=False)
+        else:
+            monkeypatch.setenv(HELPERS_ENV, str(folder))
+        keys[label] = InplaceKernel(step, 0.1, 3, mode="fast").cache_key
+        digests[label] = helpers().digest
+    assert keys["same"] == keys["package"] and digests["same"] == digests["package"]
+    assert keys["edited"] != keys["package"] and digests["edited"] != digests["package"]
+    assert len(list((tmp_path / "cache").glob("defer_kernel_fast_*.so"))) == 2
+    monkeypatch.setenv(HELPERS_ENV, str(tmp_path / "missing"))
+    with pytest.raises(FileNotFoundError, match="missing"):
+        helpers()
+
+
 # -- the fast kernel: the interpreted path within FAST_HAND_TOL / FAST_WEIGHT_RTOL ---------
 def _assert_fast_agrees(a, b, **kw):
     """``b`` through the fast kernel against ``a`` interpreted: every record, lambda,
@@ -136,12 +195,11 @@ def _assert_fast_agrees(a, b, **kw):
 
 
 def test_fast_kernel_agrees_with_the_interpreted_path():
-    from symmotor.util import codegen
     a, b = make(), make()
     _assert_fast_agrees(a, b)
     kernel = b.move_function(jit="fast")
-    assert isinstance(kernel, codegen.InplaceKernel) and kernel.mode == "fast"
-    assert len(kernel.weights) == 4 and kernel.g_alias  # in place; one shared g copy
+    assert isinstance(kernel, InplaceKernel) and kernel.mode == "fast"
+    assert len(kernel.weights) == 4 and kernel.cut.g_alias  # in place; one shared g copy
     assert "-ffp-contract=fast" in kernel.flags
     ref = b.move_function(jit="kernel")
     assert ref.mode == "reference" and ref.cache_key != kernel.cache_key
@@ -184,13 +242,12 @@ def test_fast_kernel_with_learned_ik_net_frozen_and_zero_responsibility():
 def test_fast_kernel_of_a_small_step_matches_numpy():
     import casadi as ca
     import numpy as np
-    from symmotor.util import codegen
     W, g, c = ca.MX.sym("W", 2, 37), ca.MX.sym("g", 37), ca.MX.sym("c", 2)
     s, t = ca.MX.sym("s", 2), ca.MX.sym("t")
     W2 = W + 0.5 * ca.mtimes(c, g.T)
     step = ca.Function("fastok", [s, W, t, g, c], [s + ca.mtimes(W2, g), W2],
                        ["s", "W", "t", "g", "c"], ["s_next", "W_next"])
-    k = codegen.InplaceKernel(step, 0.1, 4, mode="fast")
+    k = InplaceKernel(step, 0.1, 4, mode="fast")
     rng = np.random.default_rng(1)
     sv, Wv, gv, cv = rng.standard_normal(2), rng.standard_normal((2, 37)), \
         rng.standard_normal(37), np.array([0.1, -0.2])
@@ -205,19 +262,18 @@ def test_fast_kernel_of_a_small_step_matches_numpy():
     k(sv, Wv, gv, np.zeros(2))  # c = 0: skipped
     assert k.applied[0] == 0
     with pytest.raises(ValueError, match="kernel mode"):
-        codegen.InplaceKernel(step, 0.1, 4, mode="quick")
+        InplaceKernel(step, 0.1, 4, mode="quick")
 
 
 def test_fast_helpers_differ_from_the_reference_ones_only_in_the_product():
-    from symmotor.util import codegen
     src = ("void casadi_mtimes_dense(const casadi_real* x, casadi_int nrow_x) {\n}\n"
            "void casadi_clear(casadi_real* x, casadi_int n) {\n}\n")
-    ref, fast = codegen.tuned_helpers(src), codegen.tuned_helpers(src, fast=True)
+    ref, fast = tuned_helpers(src), tuned_helpers(src, fast=True)
     assert "__builtin_shuffle" in fast and "__builtin_shuffle" not in ref
     assert ref.count("memset") == fast.count("memset") > 0  # the same clear
-    assert codegen.kernel_flags("reference") == codegen.REFERENCE_FLAGS
-    fast_flags = codegen.kernel_flags("fast")
-    assert fast_flags[:len(codegen.FAST_FLAGS)] == codegen.FAST_FLAGS
+    assert kernel_flags("reference") == REFERENCE_FLAGS
+    fast_flags = kernel_flags("fast")
+    assert fast_flags[:len(FAST_FLAGS)] == FAST_FLAGS
     assert "-ffinite-math-only" not in fast_flags and "-ffast-math" not in fast_flags
 
 
@@ -228,7 +284,6 @@ def test_batched_exp_evaluates_each_activation_in_one_exp():
     factors of a Kronecker product are left alone."""
     import casadi as ca
     import numpy as np
-    from symmotor.util import codegen
     u = ca.MX.sym("u", 3)
 
     def gauss(x, n):
@@ -238,7 +293,7 @@ def test_batched_exp_evaluates_each_activation_in_one_exp():
     y = ca.mtimes(W, g1)  # a second activation of the first one's output
     g2 = ca.kron(gauss(y[0], 3), gauss(y[1], 3))
     f = ca.Function("acts", [u], [g1, g2, ca.exp(u)])
-    fb = codegen._batched_exp(f)
+    fb = batched_exp(f)
 
     def exps(fn):
         return sorted(fn.instruction_MX(q).numel() for q in range(fn.n_instructions())
@@ -255,9 +310,8 @@ def test_kernel_buffers_are_aligned_copies():
     straddle two cache lines), the kernel never writes the caller's arrays, and the
     outputs hold none of the call's buffers."""
     import numpy as np
-    from symmotor.util import codegen
     step = _deferrable_step(4)
-    k = codegen.InplaceKernel(step, 0.1, 3, mode="fast")
+    k = InplaceKernel(step, 0.1, 3, mode="fast")
     s0, W0 = np.array([0.2, 0.7]), np.random.default_rng(2).standard_normal((2, 20))
     args = (s0, W0, np.array([0.3, -0.2]))
     bufs, x, p, rec, _ = k._prepare(args, 3)
@@ -293,13 +347,12 @@ def _deferrable_step(nb):
                                          (37, 8), (37, 1)])  # nb = 1: not a kron
 def test_fast_kernel_defers_updates_into_the_next_product(n_steps, nb):
     import numpy as np
-    from symmotor.util import codegen
     step = _deferrable_step(nb)
-    fast = codegen.InplaceKernel(step, 0.1, n_steps, mode="fast")
-    ref = codegen.InplaceKernel(step, 0.1, n_steps, mode="reference")
+    fast = InplaceKernel(step, 0.1, n_steps, mode="fast")
+    ref = InplaceKernel(step, 0.1, n_steps, mode="reference")
     assert list(fast.deferred) == [1] and not ref.deferred
     # a Kronecker activation is passed as its factors, another one whole
-    assert [e.numel() for e in fast.act_parts[0]] == ([5, nb] if nb > 1 else [5])
+    assert [e.numel() for e in fast.cut.act_parts[0]] == ([5, nb] if nb > 1 else [5])
     rng = np.random.default_rng(4)
     s0, W0 = rng.uniform(0, 1, 2), rng.standard_normal((2, 5 * nb))
     for W, x in ((np.zeros((2, 5 * nb)), np.zeros(2)), (W0, np.array([1e3, 1e3])),
@@ -309,7 +362,7 @@ def test_fast_kernel_defers_updates_into_the_next_product(n_steps, nb):
         for u, v in zip(a, b):
             np.testing.assert_allclose(v, u, rtol=1e-12, atol=1e-12)
     assert fast.applied[0] > 0
-    wf, wr = codegen.step_work(fast, fast.applied), codegen.step_work(ref, ref.applied)
+    wf, wr = step_work(fast, fast.applied), step_work(ref, ref.applied)
     assert wf["madds"] == wr["madds"]  # the same arithmetic, counted where it runs
     frac = fast.applied[0] / n_steps  # W read once, by the product; the update writes it
     assert wf["bytes"] == pytest.approx(wr["bytes"] - 8 * 2 * 5 * nb * frac)

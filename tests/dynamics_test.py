@@ -13,7 +13,7 @@ from symmotor.model.fields import channel_field, curl_field
 from symmotor.model.plant import Plant
 from symmotor.networks.rbf import RBFNet
 from symmotor.model.simulate import openloop_reaches
-from symmotor.util.codegen import jit_available
+from symmotor.kernel.build import jit_available
 
 
 @pytest.fixture(scope="module")

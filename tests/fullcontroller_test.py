@@ -18,7 +18,7 @@ from symmotor.analysis import atrest, cyclemap
 from symmotor.control.controller import Controller
 from symmotor.model.params import MoveParams
 from symmotor.recipes import empty_module
-from symmotor.util.codegen import jit_available
+from symmotor.kernel.build import jit_available
 
 HOME = np.array([0.0, 0.35])
 

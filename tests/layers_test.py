@@ -9,8 +9,10 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PKG = ROOT / "symmotor"
-#: Each layer may import itself and the layers before it (util is below everything).
-ORDER = ["util", "model", "networks", "control", "analysis", "recipes", "reproduce", "cli"]
+#: Each layer may import itself and the layers before it (util is below everything; the
+#: compiled kernels sit on util, below the model and the networks that use them).
+ORDER = ["util", "kernel", "model", "networks", "control", "analysis", "recipes", "reproduce",
+         "cli"]
 
 
 def _layer(module):
@@ -45,7 +47,8 @@ def test_imports_point_down_the_layers(path):
 
 def test_no_library_module_imports_the_report_or_cli():
     library = [p for p in MODULES if p.relative_to(PKG).parts[0] in
-               ("util", "model", "networks", "control", "analysis", "recipes.py")]
+               ("util", "kernel", "model", "networks", "control", "analysis",
+                "recipes.py")]
     assert len(library) > 20
     hits = [(p.name, m) for p in library for m, _ in _imports(p)
             if m.startswith(("symmotor.reproduce", "symmotor.cli"))]

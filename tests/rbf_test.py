@@ -9,7 +9,7 @@ import pytest
 from derivcheck import check_derivatives
 from symmotor.networks.rbf import (CompiledPass, DomainStats, Grid, RBFNet, step_size,
                                    train_pass_with)
-from symmotor.util.codegen import jit_available
+from symmotor.kernel.build import jit_available
 from symmotor.util.io import read_checked_npz, write_checked_npz
 
 GRID = Grid((-1.0, 0.0), (2.0, 3.0), (4, 5))

@@ -70,7 +70,7 @@ from symmotor.control.protocol import reach_pairs
 from symmotor.model.arm import Arm
 from symmotor.model.params import TargetParams, check_finite
 from symmotor.model.trajectory import targets as centre_out_targets
-from symmotor.util.codegen import compiled, jit_available
+from symmotor.kernel.build import compiled, jit_available
 from symmotor.util.parallel import thread_map
 
 __all__ = ["CycleMap", "iterate_cycles", "CycleSpectrum", "cycle_spectrum",
@@ -107,7 +107,7 @@ class CycleMap:
         Run the reaches in the controller's in-place kernel (``move_function(jit=
         ctrl.kernel_jit())``: the fast kernel, or with ``SYMMOTOR_KERNEL=reference`` the
         one bit-identical to the interpreted step) and compile their forward sensitivity
-        (cached by :func:`symmotor.util.codegen.compiled`); otherwise both interpreted.
+        (cached by :func:`symmotor.kernel.build.compiled`); otherwise both interpreted.
     log : callable, optional
         ``log(message)``: called at most every 10 s during long runs of products with
         the count so far (progress; e.g. ``Context.log``).

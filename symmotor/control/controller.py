@@ -44,7 +44,7 @@ from symmotor.model.plant import Plant
 from symmotor.model.simulate import rk4
 from symmotor.model.trajectory import min_jerk_expr
 from symmotor.networks.rbf import RBFNet, online_update, step_size
-from symmotor.util.codegen import compiled, kernel_mode
+from symmotor.kernel.build import compiled, kernel_mode
 
 __all__ = ["ControllerParams", "Module", "Controller", "HYPER", "DIAG", "N_DIAG"]
 
@@ -438,7 +438,7 @@ class Controller:
     @staticmethod
     def kernel_jit():
         """The :meth:`move_function` back end of the reaches by default: ``"fast"`` or
-        ``"kernel"`` (the reference), per :func:`~symmotor.util.codegen.kernel_mode`."""
+        ``"kernel"`` (the reference), per :func:`~symmotor.kernel.build.kernel_mode`."""
         return "fast" if kernel_mode() == "fast" else "kernel"
 
     def move_function(self, jit=True):
@@ -449,13 +449,13 @@ class Controller:
         graph, so generated code reuses its buffers instead of storing every intermediate
         weight matrix; compiled (cached) unless ``jit=False``. ``jit="kernel"`` returns
         a callable with the same inputs and outputs that runs the step in one C loop with
-        the weights updated in place (:class:`symmotor.util.codegen.InplaceKernel`, built from
-        :meth:`step_function`; identical results, falls back to ``jit=False`` without a
-        compiler). ``jit="fast"`` is the same loop in the kernel's fast mode (sums
+        the weights updated in place (:class:`symmotor.kernel.inplace.InplaceKernel`, built
+        from :meth:`step_function`; identical results, falls back to ``jit=False`` without
+        a compiler). ``jit="fast"`` is the same loop in the kernel's fast mode (sums
         reassociated and vectorised; results differ from the others in the last bits)."""
         key = ("move", jit)
         if jit in ("kernel", "fast") and key not in self._fns:
-            from symmotor.util.codegen import inplace_kernel
+            from symmotor.kernel.inplace import inplace_kernel
             mode = "reference" if jit == "kernel" else "fast"
             kernel = inplace_kernel(self.step_function(), self.move.dt, self.move.n_steps,
                                     mode=mode)
@@ -627,7 +627,7 @@ class Controller:
         ``learn`` switches weight learning, ``gate`` the responsibility dynamics (default:
         as ``learn``), ``cue`` is the context cue, ``jit`` the back end of
         :meth:`move_function` (default :meth:`kernel_jit`, the in-place compiled loop in
-        the mode of :func:`~symmotor.util.codegen.kernel_mode`: ``"fast"``, the loop with
+        the mode of :func:`~symmotor.kernel.build.kernel_mode`: ``"fast"``, the loop with
         reassociated, vectorised sums, within 1e-9 m of the others over the benchmark's
         reaches, or ``"kernel"``, bit-identical to the interpreted step; ``True``: the
         compiled unrolled move; ``False``: interpreted; all but ``"fast"`` give the same
@@ -668,7 +668,7 @@ class Controller:
                   cue=0.0, jit=None):
         """One reach for each of several independent controller states, in one call of the
         compiled kernel (:meth:`InplaceKernel.batch
-        <symmotor.util.codegen.InplaceKernel.batch>`): the batched form for sweeps over
+        <symmotor.kernel.inplace.InplaceKernel.batch>`): the batched form for sweeps over
         seeds, targets or field values.
 
         Each reach is the one :meth:`run_move` would simulate from that state (the same

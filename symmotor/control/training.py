@@ -56,7 +56,7 @@ from symmotor.control.state import ControllerState
 from symmotor.model.params import TargetParams
 from symmotor.model.simulate import rms_error
 from symmotor.networks.rbf import DomainStats
-from symmotor.util.codegen import kernel_mode
+from symmotor.kernel.build import kernel_mode
 from symmotor.util.io import file_lock
 
 __all__ = ["train", "validate", "fingerprint", "perpendicular_error"]

@@ -20,7 +20,7 @@ Everything runs inside CasADi:
     ``mapaccum``); only the last weights come back.
 :class:`ForwardDynamicsTrainer`
     runs reaches in an in-place kernel of the step
-    (:class:`symmotor.util.codegen.InplaceKernel`, cached; the interpreted move without a
+    (:class:`symmotor.kernel.inplace.InplaceKernel`, cached; the interpreted move without a
     compiler; both give the same numbers), trains over random target sets, validates
     often and keeps the best weights.
 
@@ -448,7 +448,7 @@ class ForwardDynamicsTrainer:
         Training set-up (thesis defaults: 729 nodes, alpha 0.2, tol 0.17, 800 moves).
     compile : bool
         Run reaches in an in-place kernel of the step (:attr:`kernel`,
-        :func:`symmotor.util.codegen.inplace_kernel`: bit-identical to the interpreted
+        :func:`symmotor.kernel.inplace.inplace_kernel`: bit-identical to the interpreted
         move) and compile the activation map (cached gcc builds); ``False`` keeps the
         interpreted CasADi Functions. Without a compiler both fall back to the
         interpreted ones by themselves.
@@ -461,7 +461,8 @@ class ForwardDynamicsTrainer:
     def __init__(self, params: ForwardDynamicsParams | None = None, compile=True,
                  name=None, form="chain"):
         from symmotor.model.arm import Arm
-        from symmotor.util.codegen import compiled, inplace_kernel
+        from symmotor.kernel.build import compiled
+        from symmotor.kernel.inplace import inplace_kernel
         self.params = p = params or ForwardDynamicsParams()
         self.net = RBFNet(fd_grid(p.nodes, p.width), 2, name=name or f"fd{p.n_nodes}")
         self.step = fd_step_function(self.net, p.plant, p.move, p.substeps)

@@ -14,7 +14,7 @@ training go through ``casadi.Function`` objects built from those expressions.
 Online training, (3.5)-(3.6), is a step Function folded over the samples of a pass.
 :class:`CompiledPass` does that for any step ``(weights..., sample..., params...) ->
 (weights_next..., per-sample outputs...)``: CasADi's C of the step called once per sample
-by one compiled loop (:class:`symmotor.util.codegen.FoldKernel`), or without a compiler a
+by one compiled loop (:class:`symmotor.kernel.fold.FoldKernel`), or without a compiler a
 ``mapaccum`` over fixed-size chunks of samples; the two give the same numbers, bit for
 bit, and only the final weights are returned. :meth:`RBFNet.train_pass` is the
 supervised case; the distal teacher (3.9) of :mod:`symmotor.kinematics` uses the same
@@ -289,7 +289,7 @@ class CompiledPass:
     (state_next_0..state_next_{k-1}, out_0..)``; the first ``n_state`` inputs and outputs
     are the accumulated weights, the sample inputs are column vectors (one per sample),
     the params are the same for every sample (step sizes, frozen weights). With a C
-    compiler the whole pass is one call of a :class:`symmotor.util.codegen.FoldKernel`
+    compiler the whole pass is one call of a :class:`symmotor.kernel.fold.FoldKernel`
     (the step's generated C in a loop), the weights checked for non-finite numbers every
     ``chunk`` samples. Without one it runs in chunks of ``chunk`` samples, each an
     interpreted masked ``mapaccum`` whose last chunk is padded with inactive copies of
@@ -333,7 +333,7 @@ class CompiledPass:
     def function(self):
         """The chunk Function ``(state.., samples (stacked), params.., active) ->
         (state_end.., outs (stacked))``, compiled (or interpreted without a compiler)."""
-        from symmotor.util.codegen import compiled
+        from symmotor.kernel.build import compiled
         f, ns, nx, n = self.step, self.n_state, self.n_sample, self.chunk
         sx = f.is_a("SXFunction")
         ins = f.sx_in() if sx else f.mx_in()
@@ -356,10 +356,11 @@ class CompiledPass:
 
     @cached_property
     def fold(self):
-        """The :class:`symmotor.util.codegen.FoldKernel` of the step (one C loop over
+        """The :class:`symmotor.kernel.fold.FoldKernel` of the step (one C loop over
         the samples, the same arithmetic as the chunked fold), or ``None`` without a C
         compiler; the chunks of :attr:`function` are used then."""
-        from symmotor.util.codegen import FoldKernel, jit_available
+        from symmotor.kernel.build import jit_available
+        from symmotor.kernel.fold import FoldKernel
         return FoldKernel(self.step, self.n_state, self.n_sample) if jit_available() else None
 
     def _diverged(self, a, b, chunk_outs, rates):

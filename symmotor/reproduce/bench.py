@@ -8,7 +8,7 @@ controller
     inverse dynamic nets, a 49-node inverse kinematic net, learning and gating on, 5 ms
     updates, RK4 arm between them with the inverse models recomputed at every stage)
     for a fixed number of reaches, through :meth:`Controller.run_move` with
-    ``jit="kernel"`` (:class:`symmotor.util.codegen.InplaceKernel`). In the same run, the
+    ``jit="kernel"`` (:class:`symmotor.kernel.inplace.InplaceKernel`). In the same run, the
     same reaches through :class:`NumpyReference`, the benchmark's reference
     implementation: a straightforward numpy step vectorised over nodes. Both must give
     the same trajectory and weights within :data:`STATE_TOL`.
@@ -46,8 +46,9 @@ from symmotor.networks.kinematics import ik_grid
 from symmotor.networks.rbf import RBFNet
 from symmotor.recipes import empty_module
 from symmotor.reproduce.distal import distal_task1
-from symmotor.util.codegen import (FAST_PREAMBLE, compiled, compiled_c, jit_available,
-                                   kernel_flags, step_work)
+from symmotor.kernel.build import compiled, compiled_c, jit_available, kernel_flags
+from symmotor.kernel.helpers import helpers
+from symmotor.kernel.inplace import step_work
 
 __all__ = ["STATE_TOL", "FAST_HAND_TOL", "FAST_WEIGHT_RTOL", "NumpyReference", "ik_net",
            "machine_probe", "bench_controller", "distal_functions",
@@ -312,7 +313,8 @@ def _goals(n_moves):
     return [goals[(3 * j) % len(goals)] for j in range(n_moves)]
 
 
-_PROBE_C = FAST_PREAMBLE + r"""
+#: The probe loops, after the fast kernel's ``vector.h`` (:func:`machine_probe`).
+_PROBE_C = r"""
 #include <string.h>
 double symmotor_fma_probe(long long reps) {
   /* 12 independent chains of vector multiply-adds */
@@ -367,7 +369,7 @@ def machine_probe(working_set_bytes=160_000, memory_bytes=64 * 2 ** 20):
         chains), ``working_set_bandwidth`` and ``memory_bandwidth`` (bytes read plus
         bytes written per second), the sizes, the vector lanes and the flags.
     """
-    lib = compiled_c("symmotor_probe", _PROBE_C)
+    lib = compiled_c("symmotor_probe", helpers().source("vector.h") + _PROBE_C)
     lib.symmotor_fma_probe.argtypes = [ctypes.c_longlong]
     lib.symmotor_fma_probe.restype = ctypes.c_double
     lib.symmotor_rw_probe.argtypes = [ctypes.POINTER(ctypes.c_double), ctypes.c_longlong,

@@ -1,1 +1,1 @@
-"""Internal support: code generation, atomic IO, plotting helpers."""
+"""Internal support: atomic IO, threads, plotting helpers."""

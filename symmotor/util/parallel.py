@@ -1,7 +1,7 @@
 """Independent computations on this machine's cores, in threads.
 
-The compiled loops (:class:`symmotor.util.codegen.FoldKernel`,
-:class:`symmotor.util.codegen.InplaceKernel`) are called through ``ctypes``, which
+The compiled loops (:class:`symmotor.kernel.fold.FoldKernel`,
+:class:`symmotor.kernel.inplace.InplaceKernel`) are called through ``ctypes``, which
 releases the interpreter lock for the call, so independent runs of them (the kinematic
 nets of several presentation orders, the two cycles of a central difference) run side by
 side in threads. Each run computes exactly what it computes alone: the results are the
