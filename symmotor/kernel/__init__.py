@@ -9,8 +9,11 @@ One job per module:
   patching into CasADi's generated C; their bytes are part of every cache key.
 - :mod:`symmotor.kernel.rewrite`: rewrites of a step's expression graph (rank-one updates,
   the cut into ``pre`` and ``post``, Kronecker factors, batched ``exp``).
+- :mod:`symmotor.kernel.driver`: the C driver of the in-place kernel (the loop over
+  steps around a step's cut).
 - :mod:`symmotor.kernel.inplace`: :class:`~symmotor.kernel.inplace.InplaceKernel`, many
-  steps in one C loop with the weights updated in place.
+  steps in one C loop with the weights updated in place, and its work count
+  (:func:`~symmotor.kernel.inplace.step_work`).
 - :mod:`symmotor.kernel.fold`: :class:`~symmotor.kernel.fold.FoldKernel`, a step folded
   over the samples of an online pass.
 

@@ -3,10 +3,12 @@ updated where they lie.
 
 :class:`InplaceKernel` runs a step ``(state..., t, consts...) -> (state'..., records...)``
 for many steps. The step is cut by :func:`symmotor.kernel.rewrite.cut_step` into ``pre``
-and ``post``; a generated C driver calls ``pre``, applies ``W += rate * (c g^T)`` in place
-(skipped when ``c = 0``: boundary layers, zero responsibility, frozen learning), calls
-``post`` and commits the small state. No equation is written in C; only the rank-one
-update, the operation the step itself performs elementwise, is.
+and ``post``; the C driver of :func:`symmotor.kernel.driver.driver_source` calls ``pre``,
+applies ``W += rate * (c g^T)`` in place (skipped when ``c = 0``: boundary layers, zero
+responsibility, frozen learning), calls ``post`` and commits the small state. No equation
+is written in C; only the rank-one update, the operation the step itself performs
+elementwise, is. This module builds the library and calls it: buffers, arguments,
+outputs.
 
 Guarantees
 ----------
@@ -31,6 +33,7 @@ import numpy as np
 
 from symmotor.kernel.build import (KERNEL_MODES, generated_library, jit_available,
                                    kernel_flags)
+from symmotor.kernel.driver import driver_source
 from symmotor.kernel.helpers import helpers
 from symmotor.kernel.rewrite import cut_step
 
@@ -148,225 +151,7 @@ class InplaceKernel:
         applies in the next step's product."""
         return self.cut.deferred
 
-    # -- C driver ---------------------------------------------------------------------
-    def _driver(self, name, h):
-        """The C driver ``<name>_run`` and ``<name>_run_batch``, its fast passes taken from
-        the helper snapshot ``h``."""
-        step = self.step
-        n_in = step.n_in()
-        slot = {}  # state input index -> position in x[]
-        for pos, (i, _) in enumerate(self.state):
-            slot[i] = pos
-        cslot = {i: pos for pos, i in enumerate(self.consts)}
-        out_state = {k: i for i, k in self.state}
-        # temporary buffer layout
-        off, tmp = 0, {}
-        for i, k in self.cut.weights:
-            m, n = step.size1_out(k), step.size2_out(k)
-            tmp[("rate", k)], tmp[("c", k)] = off, off + 1
-            off += 1 + m
-            if k in self.cut.g_alias:
-                tmp[("g", k)] = tmp[("g", self.cut.g_alias[k])]
-            else:
-                tmp[("g", k)] = off
-                off += n
-        for k in self.cut.small + [k for k in self.cut.post_out if k in out_state]:
-            tmp[("s", k)] = off
-            off += step.nnz_out(k)
-        for k in self.cut.deferred:  # the product W g and the pending (rate c)
-            tmp[("y", k)], tmp[("rc", k)] = off, off + 2
-            off += 4
-        acts = self.cut.act_parts
-        for q, parts in enumerate(acts):  # this step's and the last step's activation
-            size = sum(e.numel() for e in parts)
-            tmp[("ga", q)], tmp[("gb", q)] = off, off + size
-            off += 2 * size
-        for j, nnz in enumerate(self.cut.n_shared):
-            tmp[("h", j)] = off
-            off += nnz
-        n_tmp = off
-        rec_off, r = {}, 0
-        for k in self.records:
-            rec_off[k] = r
-            r += step.nnz_out(k)
-        n_rec = r
-
-        def in_ptr(i):
-            if i == self.i_t:
-                return "&t"
-            if i in slot:
-                return f"x[{slot[i]}]"
-            return f"p[{cslot[i]}]"
-
-        lines = []
-        a = lines.append
-        if self.mode == "fast":
-            a(h.source("fast_passes.c"))
-            for mb in sorted({p[1].numel() for p in acts if len(p) == 2}):
-                a(h.source("fast_kron_passes.c.in").replace("@M@", str(mb)))
-        a(f"CASADI_SYMBOL_EXPORT int {name}_run(casadi_int n_steps, casadi_real t0, "
-          "casadi_real h, casadi_real** x, const casadi_real** p, casadi_real* rec, "
-          "casadi_int* applied) {")
-        a("  casadi_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2, k, i, r;")
-        a("  const casadi_real** arg; casadi_real** res; casadi_int* iw;")
-        a("  casadi_real *w, *tmp, *W; const casadi_real *c, *g; casadi_real t, rate;")
-        a("  int flag = 0;")
-        a(f"  {name}_pre_work(&sz_arg, &sz_res, &sz_iw, &sz_w);")
-        a(f"  {name}_post_work(&a2, &r2, &i2, &w2);")
-        a("  if (a2 > sz_arg) sz_arg = a2;")
-        a("  if (r2 > sz_res) sz_res = r2;")
-        a("  if (i2 > sz_iw) sz_iw = i2;")
-        a("  if (w2 > sz_w) sz_w = w2;")
-        if self.cut.deferred:
-            a(f"  {name}_pre_a_work(&a2, &r2, &i2, &w2);")
-            a("  if (a2 > sz_arg) sz_arg = a2;")
-            a("  if (r2 > sz_res) sz_res = r2;")
-            a("  if (i2 > sz_iw) sz_iw = i2;")
-            a("  if (w2 > sz_w) sz_w = w2;")
-        a("  arg = (const casadi_real**) malloc(sizeof(casadi_real*) * (sz_arg + 1));")
-        a("  res = (casadi_real**) malloc(sizeof(casadi_real*) * (sz_res + 1));")
-        a("  iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));")
-        a("  w = (casadi_real*) malloc(sizeof(casadi_real) * (sz_w + 1));")
-        a(f"  tmp = (casadi_real*) malloc(sizeof(casadi_real) * {n_tmp + 1});")
-        a("  if (!arg || !res || !iw || !w || !tmp) flag = 2;")
-        if self.cut.deferred:
-            nd, na = len(self.cut.deferred), len(acts)
-            a(f"  casadi_real *gcur[{na}], *gprev[{na}], *gsw; int pend[{nd}] = {{0}};")
-            for q in range(na):
-                a(f"  if (tmp) {{ gcur[{q}] = tmp + {tmp[('ga', q)]}; "
-                  f"gprev[{q}] = tmp + {tmp[('gb', q)]}; }}")
-        a("  for (k = 0; k < n_steps && !flag; ++k) {")
-        a("    t = t0 + k * h;")
-        for i in range(n_in):
-            a(f"    arg[{i}] = {in_ptr(i)};")
-        if self.cut.deferred:
-            r = 0
-            for q, parts in enumerate(acts):
-                at = 0
-                for e in parts:
-                    a(f"    res[{r}] = gcur[{q}] + {at};")
-                    r, at = r + 1, at + e.numel()
-            for j in range(len(self.cut.n_shared)):
-                a(f"    res[{r + j}] = tmp + {tmp[('h', j)]};")
-            a(f"    if ({name}_pre_a(arg, res, iw, w, 0)) {{ flag = 1; break; }}")
-            for d, (k, j) in enumerate(self._deferred_slots()):
-                i, q, rc = self.cut.weights[j][0], self.cut.act_of[k], tmp[("rc", k)]
-                a(f"    {self._pass_call(q, 'fused', f'x[{slot[i]}]')}, pend[{d}], "
-                  f"tmp[{rc}], tmp[{rc + 1}], tmp + {tmp[('y', k)]});")
-                a(f"    arg[{n_in + d}] = tmp + {tmp[('y', k)]};")
-            needed = [q for q in range(na) if self.cut.act_needed[q]]
-            for r, q in enumerate(needed):
-                a(f"    arg[{n_in + nd + r}] = gcur[{q}];")
-            for j in range(len(self.cut.n_shared)):
-                a(f"    arg[{n_in + nd + len(needed) + j}] = tmp + {tmp[('h', j)]};")
-        ro = 0
-        for part, k in self.cut.pre_parts:
-            a(f"    res[{ro}] = tmp + {tmp[(part, k)]};")
-            ro += 1
-        for k in self.cut.small:
-            a(f"    res[{ro}] = tmp + {tmp[('s', k)]};")
-            ro += 1
-        for k in self.cut.pre_rec:
-            a(f"    res[{ro}] = rec ? rec + k * {n_rec} + {rec_off[k]} : 0;")
-            ro += 1
-        a(f"    if ({name}_pre(arg, res, iw, w, 0)) {{ flag = 1; break; }}")
-        deferred = dict(self._deferred_slots())
-        for j, (i, k) in enumerate(self.cut.weights):
-            m, n = step.size1_out(k), step.size2_out(k)
-            if k in deferred:  # applied in the next product's pass (or after the loop)
-                d, rc = list(deferred).index(k), tmp[("rc", k)]
-                a(f"    rate = tmp[{tmp[('rate', k)]}]; c = tmp + {tmp[('c', k)]};")
-                a(f"    tmp[{rc}] = rate * c[0]; tmp[{rc + 1}] = rate * c[1];")
-                a(f"    pend[{d}] = c[0] != 0 || c[1] != 0;")
-                a(f"    if (pend[{d}]) ++applied[{j}];")
-                continue
-            a(f"    rate = tmp[{tmp[('rate', k)]}]; c = tmp + {tmp[('c', k)]}; "
-              f"g = tmp + {tmp[('g', k)]}; W = x[{slot[i]}];")
-            if m == 2 and self.mode == "fast":  # (rate c) g^T, two rows per lane pair
-                a("    if (c[0] != 0 || c[1] != 0) {")
-                a(f"      symmotor_rank1_2(W, g, {n}, rate * c[0], rate * c[1]);")
-                a(f"      ++applied[{j}];")
-                a("    }")
-            elif m <= 4:  # factors in registers: W cannot alias them, the loop vectorises
-                cs = [f"c{r}" for r in range(m)]
-                a("    {")
-                a("      const casadi_real " + ", ".join(f"{v} = c[{r}]" for r, v in
-                                                      enumerate(cs)) + ";")
-                a("      if (" + " || ".join(f"{v} != 0" for v in cs) + ") {")
-                a("        casadi_real* __restrict Wr = W;")
-                a("        const casadi_real* __restrict gr = g;")
-                a(f"        for (i = 0; i < {n}; ++i) {{")
-                for r, v in enumerate(cs):
-                    a(f"          Wr[{r} + i * {m}] += rate * ({v} * gr[i]);")
-                a("        }")
-                a(f"        ++applied[{j}];")
-                a("      }")
-                a("    }")
-            else:
-                a(f"    for (r = 0; r < {m} && c[r] == 0; ++r) {{}}")
-                a(f"    if (r < {m}) {{")
-                a(f"      for (i = 0; i < {n}; ++i) for (r = 0; r < {m}; ++r) "
-                  f"W[r + i * {m}] += rate * (c[r] * g[i]);")
-                a(f"      ++applied[{j}];")
-                a("    }")
-        for i in range(n_in):
-            a(f"    arg[{i}] = {in_ptr(i)};")
-        in_place = {k for _, k in self.cut.weights}
-        for q, k in enumerate(self.cut.cut_keys):
-            ptr = f"x[{slot[out_state[k]]}]" if k in in_place else f"tmp + {tmp[('s', k)]}"
-            a(f"    arg[{n_in + q}] = {ptr};")
-        for q, k in enumerate(self.cut.post_out):
-            if k in out_state:
-                a(f"    res[{q}] = tmp + {tmp[('s', k)]};")
-            else:
-                a(f"    res[{q}] = rec ? rec + k * {n_rec} + {rec_off[k]} : 0;")
-        a(f"    if ({name}_post(arg, res, iw, w, 0)) {{ flag = 1; break; }}")
-        for k in self.cut.small + [k for k in self.cut.post_out if k in out_state]:
-            nnz = step.nnz_out(k)
-            if nnz:
-                a(f"    memcpy(x[{slot[out_state[k]]}], tmp + {tmp[('s', k)]}, "
-                  f"{nnz} * sizeof(casadi_real));")
-        if self.cut.deferred:
-            for q in range(na):
-                a(f"    gsw = gcur[{q}]; gcur[{q}] = gprev[{q}]; gprev[{q}] = gsw;")
-        a("  }")
-        for d, (k, j) in enumerate(self._deferred_slots()):  # the last step's updates
-            i, q, rc = self.cut.weights[j][0], self.cut.act_of[k], tmp[("rc", k)]
-            a(f"  if (!flag && pend[{d}]) {self._pass_call(q, 'rank1', f'x[{slot[i]}]')}, "
-              f"tmp[{rc}], tmp[{rc + 1}]);")
-        a("  free(arg); free(res); free(iw); free(w); free(tmp);")
-        a("  return flag;")
-        a("}")
-        a(f"CASADI_SYMBOL_EXPORT void {name}_run_batch(casadi_int B, casadi_int nx, "
-          "casadi_int np, casadi_int n_steps, casadi_real t0, casadi_real h, casadi_real** x, "
-          "const casadi_real** p, casadi_real** rec, casadi_int* applied, int* flags) {")
-        a("  casadi_int b;  /* independent chains, one after the other */")
-        a("  for (b = 0; b < B; ++b)")
-        a(f"    flags[b] = {name}_run(n_steps, t0, h, x + b * nx, p + b * np, rec[b], "
-          f"applied + b * {max(len(self.cut.weights), 1)});")
-        a("}")
-        self.n_rec = n_rec
-        return "\n".join(lines) + "\n"
-
-    def _pass_call(self, q, kind, W):
-        """The start of a call of the driver's ``kind`` ("fused" or "rank1") pass over the
-        2-row weight ``W`` with activation ``q``: its pointer arguments (open parenthesis;
-        the caller adds the rest)."""
-        parts = self.cut.act_parts[q]
-        if len(parts) == 1:
-            n = parts[0].numel()
-            g = f"gprev[{q}]" + (f", gcur[{q}]" if kind == "fused" else "")
-            return f"symmotor_{kind}_2({W}, {g}, {n}"
-        ma, mb = parts[0].numel(), parts[1].numel()
-        g = f"gprev[{q}], gprev[{q}] + {ma}" + (
-            f", gcur[{q}], gcur[{q}] + {ma}" if kind == "fused" else "")
-        return f"symmotor_{kind}_kron2_{mb}({W}, {g}, {ma}"
-
-    def _deferred_slots(self):
-        """``[(output index, position in weights)]`` of the deferred updates."""
-        pos = {k: j for j, (_, k) in enumerate(self.cut.weights)}
-        return [(k, pos[k]) for k in self.cut.deferred]
-
+    # -- build --------------------------------------------------------------------------
     def _compile(self, flags, verbose):
         """Build (or find in the cache) the library of ``pre``, ``post``, ``pre_a`` and the
         driver; sets :attr:`cache_key`."""
@@ -374,7 +159,9 @@ class InplaceKernel:
             raise RuntimeError("InplaceKernel needs a C compiler (see jit_available)")
         base = self.step.name()
         h = helpers()
-        driver = self._driver(base, h)
+        driver, self.n_rec = driver_source(base, self.step, self.cut, self.state,
+                                           self.consts, self.records, self.i_t,
+                                           self.mode, h)
         fast = self.mode == "fast"
         cut = self.cut
         fns = [cut.pre, cut.post] + ([cut.pre_a] if cut.pre_a is not None else [])
