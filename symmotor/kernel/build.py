@@ -15,9 +15,10 @@ Guarantees
   load a part of one.
 - ``NAME.so.json`` beside each library records its size and sha256, checked before every
   load; a library that fails the check is rebuilt (one line on stderr).
-- Reference flags (:data:`REFERENCE_FLAGS`, and :func:`compiled`'s default ``-O2``)
-  keep CasADi's arithmetic operation by operation: with the reference helpers a compiled
-  function's results are bit-identical to the interpreted one's.
+- :func:`compiled` (default ``-O2``, the reference helpers) gives the numbers of CasADi's
+  own generated code, bit for bit; :data:`REFERENCE_FLAGS` (``-ffp-contract=off``) keep
+  the reference kernel's arithmetic that of the interpreted step, operation by
+  operation.
 - Fast flags (:data:`FAST_FLAGS`) allow reassociated sums and fused multiply-adds, never
   ``-ffinite-math-only``: NaN and infinity still propagate. The processor
   (:func:`native_arch`) is part of the cache key through ``-march``.
@@ -41,9 +42,8 @@ import casadi as ca
 from symmotor.kernel.helpers import helpers
 from symmotor.util.io import file_lock, write_atomic
 
-__all__ = ["compiled", "compiled_c", "cache_dir", "jit_available", "kernel_mode",
-           "kernel_flags", "native_arch", "vector_math", "KERNEL_MODES", "REFERENCE_FLAGS",
-           "FAST_FLAGS"]
+__all__ = ["compiled", "compiled_c", "jit_available", "kernel_mode", "kernel_flags",
+           "KERNEL_MODES", "REFERENCE_FLAGS", "FAST_FLAGS"]
 
 #: Kernel modes of :class:`symmotor.kernel.inplace.InplaceKernel`: ``"reference"``
 #: (bit-identical to the interpreted step) and ``"fast"`` (reassociated, vectorised sums).

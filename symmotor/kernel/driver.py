@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["driver_source"]
+__all__: list[str] = []  # driver_source is called by symmotor.kernel.inplace only
 
 
 @dataclass(frozen=True)
