@@ -57,7 +57,7 @@ from symmotor.control.state import ControllerState
 from symmotor.model.params import TargetParams
 from symmotor.model.simulate import rms_error
 from symmotor.networks.rbf import DomainStats
-from symmotor.util.codegen import kernel_mode
+from symmotor.kernel.build import kernel_mode
 from symmotor.util.events import event
 from symmotor.util.io import file_lock
 
