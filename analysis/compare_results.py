@@ -21,66 +21,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
-SKIP = ("wall", "cpu_s", "build_s", "timing_s", "products_per_s", "_s_runs")
-NOISE = 1e-12
-
-
-def leaves(tree, path=""):
-    """``(path, value)`` of every leaf of ``tree`` (timing keys skipped)."""
-    if isinstance(tree, dict):
-        for key, sub in tree.items():
-            if not any(s in str(key) for s in SKIP):
-                yield from leaves(sub, f"{path}.{key}" if path else str(key))
-    elif isinstance(tree, list):
-        for i, sub in enumerate(tree):
-            yield from leaves(sub, f"{path}[{i}]")
-    else:
-        yield path, tree
-
-
-def _is_number(v):
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def compare(a, b, tol=0.0, digits=4):
-    """Per section of ``a``: a dict with ``leaves``, ``differ``, ``max_rel``,
-    ``digits_differ`` (list of (path, a, b)), ``noise`` (pairs below 1e-12), ``other``
-    (non-numeric leaves that differ) and ``missing`` (paths of ``a`` absent in ``b``)."""
-    out = {}
-    for section, tree in a.items():
-        if section not in b:
-            out[section] = {"missing": [section]}
-            continue
-        other = dict(leaves(b[section], section))
-        rep = {"leaves": 0, "differ": 0, "max_rel": 0.0, "digits_differ": [], "noise": 0,
-               "other": [], "missing": []}
-        for path, x in leaves(tree, section):
-            if path not in other:
-                rep["missing"].append(path)
-                continue
-            y = other[path]
-            if not (_is_number(x) and _is_number(y)):
-                if x != y:
-                    rep["other"].append((path, x, y))
-                continue
-            rep["leaves"] += 1
-            if x == y or (math.isnan(x) and math.isnan(y)):
-                continue
-            scale = max(abs(x), abs(y))
-            rel = abs(x - y) / scale if scale > 0 else math.inf
-            if rel > tol:
-                rep["differ"] += 1
-            if scale < NOISE:
-                rep["noise"] += 1
-                continue
-            rep["max_rel"] = max(rep["max_rel"], rel)
-            if f"{x:.{digits}g}" != f"{y:.{digits}g}":
-                rep["digits_differ"].append((path, x, y))
-        out[section] = rep
-    return out
+from symmotor.reproduce.compare import NOISE, compare
 
 
 def main(argv=None):

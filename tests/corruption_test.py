@@ -23,7 +23,7 @@ from symmotor.networks.kinematics import load_or_train, quick_params
 from symmotor.util.io import write_checked_npz
 from symmotor.recipes import empty_module
 from fault_points import events_of, start_paused, symmotor
-from leaves import numeric_leaves
+from symmotor.reproduce.compare import numeric_leaves
 
 SEED = int(os.environ.get("SYMMOTOR_FAULT_SEED", "20240612"))
 MOVE = MoveParams(duration=0.2, sim_time=0.2)
@@ -167,7 +167,7 @@ def uninterrupted(tmp_path_factory):
     out = tmp_path_factory.mktemp("reference")
     events = events_of(reproduce_cmd(out))
     leaves = numeric_leaves(json.loads((out / "results.json").read_text()))
-    assert any(k[:2] == ("task1", "outside_domain") for k in leaves)
+    assert any(k.startswith("task1.outside_domain.") for k in leaves)
     return leaves, [e for e in events if events.count(e) == 1]
 
 

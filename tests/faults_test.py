@@ -13,7 +13,7 @@ import time
 
 import pytest
 from fault_points import events_of, start_paused, symmotor
-from leaves import numeric_leaves
+from symmotor.reproduce.compare import numeric_leaves
 
 SECTIONS = "openloop,ideal_responsibility"
 SEED = int(os.environ.get("SYMMOTOR_FAULT_SEED", "20240611"))
