@@ -74,7 +74,8 @@ from symmotor.util.codegen import compiled, jit_available
 from symmotor.util.parallel import thread_map
 
 __all__ = ["CycleMap", "iterate_cycles", "CycleSpectrum", "cycle_spectrum",
-           "PeriodicCycle", "periodic_cycle", "lambda_cycle_map", "lambda_fixed_point"]
+           "PeriodicCycle", "periodic_cycle", "lambda_cycle_map", "lambda_fixed_point",
+           "GatingTangent", "lambda_cycle_multiplier", "step_study"]
 
 
 # --------------------------------------------------------------------------- the slow state
@@ -687,9 +688,98 @@ def periodic_cycle(cmap: CycleMap, y, blocks=("lambda", "sigma2"), warm=10, max_
 
 # --------------------------------------------------------------------------- lambda alone
 
-def lambda_cycle_map(ctrl, lam, field=None, cue=0.0, targets=None):
+class GatingTangent:
+    """Forward-mode AD of the gating state through the controller's own 5 ms step with
+    the weights frozen: the exact derivative of the reaches behind
+    :func:`lambda_cycle_map`.
+
+    The controller's :meth:`~symmotor.control.controller.Controller.step_function`
+    (the equations the compiled kernel runs) is differentiated once by
+    ``casadi.jtimes`` along ``k`` directions in ``x = [s, lambda, sigma^2, z]`` and in
+    the hyper-parameters (field values, cue); a reach is its steps in turn, the values
+    and their tangents carried together. With learning frozen the weights, and so the
+    boundary layers of the learning rules, take no part: the map is as smooth as the
+    arm, the networks and the gating, and the derivative has no step to choose.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        Supplies the step and the frozen weights (read at each call).
+    k : int
+        Number of tangent directions.
+    """
+
+    def __init__(self, ctrl: Controller, k=1):
+        step = ctrl.step_function()
+        n = self.n = ctrl.n
+        ins = [ca.MX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
+        out = step(*ins)
+        il = 1 + 2 * n  # lam, sig2, z follow s and the weights
+        x = [ins[0], ins[il], ins[il + 1], ins[il + 2]]
+        hyper = ins[-1]
+        self.sizes = [v.numel() for v in x]
+        self.k = int(k)
+        self.n_hyper = hyper.numel()
+        y = ca.vertcat(out[0], out[il], out[il + 1], out[il + 2])
+        Dx = ca.MX.sym("Dx", sum(self.sizes), self.k)
+        Dh = ca.MX.sym("Dh", self.n_hyper, self.k)
+        dy = ca.jtimes(y, ca.vertcat(*x, hyper), ca.vertcat(Dx, Dh))
+        t, target, Wk = ins[il + 3], ins[il + 4], ins[il + 5]
+        self._f = ca.Function("gating_tangent_step",
+                              [*x, t, target, *ins[1:il], Wk, hyper, Dx, Dh], [y, dy])
+        self.ctrl = ctrl
+        self._arm = Arm(ctrl.arm_params)
+
+    def reach(self, start, goal, lam, sig2, z, Dlam, Dsig2, Dz, hyper, Dh=None):
+        """One reach from rest at ``start`` (learning frozen): the gating state at its end
+        and its tangents.
+
+        Parameters
+        ----------
+        start, goal : array-like
+            Hand start and goal [m].
+        lam, sig2, z : array-like
+            Gating state at the start.
+        Dlam, Dsig2, Dz : array-like
+            Its tangents, ``(n, k)``, ``(n, k)``, ``(n_z, k)``.
+        hyper : array-like
+            :meth:`~symmotor.control.controller.Controller.hyper` of the reach (learning
+            off).
+        Dh : array-like, optional
+            Tangent of ``hyper``, ``(n_hyper, k)`` (zero by default).
+
+        Returns
+        -------
+        tuple
+            ``(lam, sig2, z, Dlam, Dsig2, Dz)`` at the end of the reach.
+        """
+        c, (ns, nl, nsig, nz) = self.ctrl, self.sizes
+        W = [m.id.W for m in c.modules] + [m.fd.W for m in c.modules]
+        Wk = c.ik.W if c.ik is not None else np.zeros((0, 0))
+        start, goal = np.asarray(start, float), np.asarray(goal, float)
+        s = np.r_[self._arm.ik(start), 0.0, 0.0]
+        target = np.r_[start, goal]
+        st_ = [s, np.asarray(lam, float), np.asarray(sig2, float), np.asarray(z, float)]
+        D = np.vstack([np.zeros((ns, self.k)), np.reshape(Dlam, (nl, self.k)),
+                       np.reshape(Dsig2, (nsig, self.k)), np.reshape(Dz, (nz, self.k))])
+        Dh = np.zeros((self.n_hyper, self.k)) if Dh is None else np.reshape(
+            Dh, (self.n_hyper, self.k))
+        dt = c.move.dt
+        cuts = np.cumsum([0, ns, nl, nsig, nz])
+        for j in range(c.move.n_steps):
+            y, D = self._f(*st_, j * dt, target, *W, Wk, hyper, D, Dh)
+            y, D = np.asarray(y, float).ravel(), np.asarray(D, float).reshape(-1, self.k)
+            st_ = [y[cuts[i]:cuts[i + 1]] for i in range(4)]
+        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(D))):
+            raise FloatingPointError(f"gating tangent not finite in the reach to "
+                                     f"{goal.tolist()}")
+        return (st_[1], st_[2], st_[3], D[cuts[1]:cuts[2]], D[cuts[2]:cuts[3]],
+                D[cuts[3]:cuts[4]])
+
+
+def lambda_cycle_map(ctrl, lam, field=None, cue=0.0, targets=None, learn=False):
     """Responsibilities after one cycle of reaches (the 8 centre-out targets by default)
-    started from ``lam`` (2 modules), learning frozen, sigma^2 held.
+    started from ``lam`` (2 modules), sigma^2 held at the controller's values.
 
     Parameters
     ----------
@@ -703,6 +793,12 @@ def lambda_cycle_map(ctrl, lam, field=None, cue=0.0, targets=None):
         Context cue.
     targets : TargetParams or array-like, optional
         The cycle's reaches, as in :class:`~symmotor.control.protocol.Block`.
+    learn : bool
+        Weight learning during the cycle (the weights start every cycle at the
+        controller's, so that the map is one of lambda alone). ``False`` (default): the
+        frozen models, the map of :func:`lambda_cycle_multiplier`. ``True``: the regime of
+        training, in which the responsible module also learns within each reach (and,
+        with the plain controller's boundary layers, the map is only piecewise smooth).
 
     Returns
     -------
@@ -714,7 +810,7 @@ def lambda_cycle_map(ctrl, lam, field=None, cue=0.0, targets=None):
     try:
         ctrl.lam = np.asarray(lam, float).copy()
         for a, g in zip(starts, goals):
-            ctrl.run_move(a, g, field=field, learn=False, gate=True, cue=cue)
+            ctrl.run_move(a, g, field=field, learn=bool(learn), gate=True, cue=cue)
             ctrl.sig2 = saved.sig2.copy()
         return ctrl.lam.copy()
     finally:
@@ -731,9 +827,156 @@ def _from_logit(ell):
     return np.array([p, 1.0 - p])
 
 
+def lambda_cycle_multiplier(ctrl, lam, field=None, cue=0.0, targets=None, tangent=None):
+    """``d logit P / d logit lam`` of the lambda cycle map (learning frozen, sigma^2 held)
+    by forward-mode AD through the controller's step (:class:`GatingTangent`).
+
+    Parameters
+    ----------
+    ctrl : Controller
+        Two modules; left unchanged.
+    lam : array-like
+        Responsibilities at the start of the cycle (on the simplex).
+    field : dict, optional
+        Field parameter values of the context.
+    cue : float
+        Context cue.
+    targets : TargetParams or array-like, optional
+        The cycle's reaches (:func:`lambda_cycle_map`).
+    tangent : GatingTangent, optional
+        A tangent of ``ctrl`` with one direction, to reuse.
+
+    Returns
+    -------
+    dict
+        ``multiplier`` (log-odds coordinates ``log(lam_1 / lam_2)``) and ``lambda_after``
+        (``P(lam)``, from the same steps).
+
+    Examples
+    --------
+    Two identical modules (same weights) give the same command for every lambda on the
+    simplex and the same errors; with the variances frozen the soft-max target is 1/2,
+    so (5.5)'s Euler step shrinks ``lambda_1 - 1/2`` by ``1 - dt / tau_lambda`` every
+    step: at ``lambda = (1/2, 1/2)`` the multiplier is that factor to the power of the
+    cycle's steps.
+
+    >>> import numpy as np
+    >>> from symmotor.analysis import cyclemap
+    >>> from symmotor.control.controller import Controller
+    >>> from symmotor.control.gating import Softmax
+    >>> from symmotor.model.params import MoveParams
+    >>> from symmotor.recipes import empty_module
+    >>> rng = np.random.default_rng(0)
+    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
+    >>> mods[0].fd.W = 0.05 * rng.standard_normal(mods[0].fd.W.shape)
+    >>> mods[0].id.W = 0.01 * rng.standard_normal(mods[0].id.W.shape)
+    >>> mods[1].fd.W, mods[1].id.W = mods[0].fd.W.copy(), mods[0].id.W.copy()
+    >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
+    ...                   strategy=Softmax(tau_sigma=1e300),
+    ...                   move=MoveParams(duration=0.15, sim_time=0.15))
+    >>> goals = [[0.0, 0.45], [0.1, 0.35]]
+    >>> m = cyclemap.lambda_cycle_multiplier(ctrl, [0.5, 0.5], targets=goals)
+    >>> known = (1 - ctrl.move.dt / ctrl.strategy.params.tau_lambda) ** (2 * ctrl.move.n_steps)
+    >>> abs(m["multiplier"] - known) < 1e-12
+    True
+    """
+    if ctrl.n != 2:
+        raise ValueError(f"the lambda cycle map is defined here for 2 modules, got {ctrl.n}")
+    lam = check_finite("lam", lam).astype(float)
+    if np.any(lam < 0) or abs(lam.sum() - 1) > 1e-9:
+        raise ValueError(f"lam must lie on the simplex (>= 0, sum 1), got {lam.tolist()}")
+    tan = GatingTangent(ctrl, 1) if tangent is None else tangent
+    starts, goals = reach_pairs(TargetParams() if targets is None else targets)
+    hyper = ctrl.hyper(field, learn=False, gate=True, cue=cue)
+    z = np.asarray(ctrl.z, float)
+    p = lam[0] * lam[1]
+    Dlam, Dz = np.array([[p], [-p]]), np.zeros((z.size, 1))
+    for a, g in zip(starts, goals):
+        lam, _, z, Dlam, _, Dz = tan.reach(a, g, lam, ctrl.sig2, z, Dlam,
+                                           np.zeros((2, 1)), Dz, hyper)
+    mult = float(Dlam[0, 0] / lam[0] - Dlam[1, 0] / lam[1])
+    return {"multiplier": mult, "lambda_after": lam.tolist()}
+
+
+def step_study(fun, x, steps=(1e-2, 1e-3, 1e-4), rtol=0.1):
+    """Central-difference derivative of a scalar map at several steps, with an error
+    estimate and a smoothness verdict.
+
+    ``d(h) = (f(x + h) - f(x - h)) / (2 h)`` at each step. For a smooth map the error of
+    ``d(h)`` falls like ``h^2`` until rounding takes over, so neighbouring steps agree;
+    the estimate is the step whose value changes least to its neighbour, its error
+    estimate that change. A map that is not smooth at ``x`` (a kink, a switch, noise
+    above the differences) gives values that disagree at every step.
+
+    Parameters
+    ----------
+    fun : callable
+        ``fun(x) -> float``.
+    x : float
+        Point.
+    steps : sequence of float
+        Difference steps (at least 2, > 0), largest first.
+    rtol : float
+        Relative agreement (``|d(h_i) - d(h_j)| <= rtol max(|d|, 1e-2)``) of every pair
+        of steps for ``smooth``; 0.1 is the 10 % of the steps from 1e-2 to 1e-4.
+
+    Returns
+    -------
+    dict
+        ``steps``, ``values`` (``d(h)``), ``estimate``, ``error`` (its estimate),
+        ``spread`` (largest difference between any two values) and ``smooth``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from symmotor.analysis.cyclemap import step_study
+    >>> r = step_study(np.sin, 0.3)
+    >>> bool(abs(r["estimate"] - np.cos(0.3)) < 1e-8), r["smooth"]
+    (True, True)
+    >>> step_study(lambda x: abs(x - 1e-3), 0.0)["smooth"]   # a kink inside the steps
+    False
+    """
+    steps = [float(h) for h in steps]
+    if len(steps) < 2 or not all(np.isfinite(h) and h > 0 for h in steps):
+        raise ValueError(f"steps must be two or more finite numbers > 0, got {steps}")
+    x = float(x)
+    vals = [float((fun(x + h) - fun(x - h)) / (2 * h)) for h in steps]
+    diffs = [abs(vals[i + 1] - vals[i]) for i in range(len(vals) - 1)]
+    i = int(np.argmin(diffs))
+    spread = float(max(vals) - min(vals))
+    scale = max(max(abs(v) for v in vals), 1e-2)
+    finite = all(np.isfinite(vals))
+    return {"steps": steps, "values": vals, "estimate": vals[i + 1], "error": diffs[i],
+            "spread": spread, "smooth": bool(finite and spread <= rtol * scale)}
+
+
+def _contraction(hist_logit, floor=1e-9):
+    """Ratio of successive corrections of an iteration, from its last two corrections
+    above ``floor`` (in the iterated coordinate); None with fewer than two."""
+    d = np.diff(np.asarray(hist_logit, float))
+    ok = [k for k in range(len(d)) if abs(d[k]) > floor]
+    pairs = [(ok[j], ok[j + 1]) for j in range(len(ok) - 1) if ok[j + 1] == ok[j] + 1]
+    if not pairs:
+        return None
+    a, b = pairs[-1]
+    return float(d[b] / d[a])
+
+
 def lambda_fixed_point(ctrl, field=None, cue=0.0, lam0=None, max_cycles=30, tol=1e-6,
-                       eps=1e-3, targets=None):
+                       eps=1e-3, targets=None, learn=False):
     """Fixed point of the lambda cycle map by iteration, and its multiplier.
+
+    The multiplier ``d logit P / d logit lam`` of the frozen-learning map (default) is
+    computed by forward-mode AD through the controller's step
+    (:func:`lambda_cycle_multiplier`), and cross-checked by a step study of central
+    differences at ``10 eps, eps, eps / 10`` (:func:`step_study`) and by the
+    iteration's own contraction, the ratio of its last two corrections in log-odds.
+    With ``learn=True`` (the regime of training: the modules learn within each cycle,
+    from the same weights every cycle; the plain controller, whose boundary layers make
+    the map only piecewise smooth) the multiplier is the step study's estimate. The
+    result is ``reliable`` when the iteration converged, the multiplier is exact (AD)
+    or the step study finds the map smooth with an error below 10 %, and the
+    contraction (where there is one) agrees with it.
 
     Parameters
     ----------
@@ -750,30 +993,58 @@ def lambda_fixed_point(ctrl, field=None, cue=0.0, lam0=None, max_cycles=30, tol=
     tol : float
         Convergence tolerance on the log-odds.
     eps : float
-        Central-difference step in log-odds for the multiplier.
+        Middle central-difference step (log-odds) of the step study.
     targets : TargetParams or array-like, optional
         The cycle's reaches (:func:`lambda_cycle_map`).
+    learn : bool
+        Learning on during the cycles (:func:`lambda_cycle_map`).
 
     Returns
     -------
     dict
         ``lambda`` (fixed point), ``multiplier`` (d logit P / d logit lam),
-        ``cycles``, ``converged``, ``history`` (lambda_1 per cycle).
+        ``cycles``, ``converged``, ``history`` (lambda_1 per cycle), and
+        ``multiplier_method`` (``"ad"`` or ``"differences"``), ``multiplier_error``
+        (an error bound: the distance of the AD value to the step study's estimate
+        plus that estimate's error, or the step study's error), ``differences`` (the
+        step study), ``contraction`` (None if the iteration gave fewer than two
+        corrections above 1e-9), ``contraction_agrees`` (``|contraction - multiplier| <=
+        0.1 |multiplier| + 0.02``, None without a contraction), ``reliable``, ``learn``.
     """
     if ctrl.n != 2:
         raise ValueError(f"the lambda cycle map is defined here for 2 modules, got {ctrl.n}")
     lam = ctrl.lam.copy() if lam0 is None else np.asarray(lam0, float)
     hist, converged = [float(lam[0])], False
+    logits = [_logit(lam)]
     for k in range(max_cycles):
-        new = lambda_cycle_map(ctrl, lam, field, cue, targets)
+        new = lambda_cycle_map(ctrl, lam, field, cue, targets, learn)
         hist.append(float(new[0]))
+        logits.append(_logit(new))
         done = abs(_logit(new) - _logit(lam)) < tol or abs(new[0] - lam[0]) < tol
         lam = new
         if done:
             converged = True
             break
-    ell = np.clip(_logit(lam), -30, 30)   # stay where finite differences are meaningful
-    up = _logit(lambda_cycle_map(ctrl, _from_logit(ell + eps), field, cue, targets))
-    dn = _logit(lambda_cycle_map(ctrl, _from_logit(ell - eps), field, cue, targets))
-    return {"lambda": lam.tolist(), "multiplier": (up - dn) / (2 * eps),
-            "cycles": k + 1, "converged": converged, "history": hist}
+    ell = float(np.clip(_logit(lam), -30, 30))  # stay where differences are meaningful
+    fd = step_study(lambda e: _logit(lambda_cycle_map(ctrl, _from_logit(e), field, cue,
+                                                      targets, learn)),
+                    ell, steps=(10 * eps, eps, eps / 10))
+    if learn:
+        method, mult = "differences", fd["estimate"]
+        error = fd["error"]
+        exact_ok = fd["smooth"] and error <= 0.1 * max(abs(mult), 1e-2)
+    else:
+        method = "ad"
+        mult = lambda_cycle_multiplier(ctrl, _from_logit(ell), field, cue, targets)[
+            "multiplier"]
+        error = abs(mult - fd["estimate"]) + fd["error"]
+        exact_ok = True
+    contraction = _contraction(logits)
+    agrees = None if contraction is None else bool(
+        abs(contraction - mult) <= 0.1 * abs(mult) + 0.02)
+    return {"lambda": lam.tolist(), "multiplier": float(mult), "cycles": k + 1,
+            "converged": converged, "history": hist, "multiplier_method": method,
+            "multiplier_error": float(error), "differences": fd,
+            "contraction": contraction, "contraction_agrees": agrees,
+            "reliable": bool(converged and exact_ok and agrees is not False),
+            "learn": bool(learn)}
