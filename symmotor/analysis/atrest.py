@@ -117,12 +117,14 @@ class AtRestProblem:
     ctrl : Controller
         Supplies the equations (its current weights are the initial state).
     F : casadi.Function
-        ``(X, xd, xdd_d, Wk, hyper) -> Xdot`` from :func:`symmotor.control.coupled.coupled_function`.
+        ``(X, xd, xdd_d, Wk, hyper, target) -> Xdot`` (6 inputs) from
+        :func:`symmotor.control.coupled.coupled_function`.
     layout : StateLayout
         Named blocks of ``X``.
     args : tuple
-        ``(xd, xdd_d, Wk, hyper)``: home, zero desired acceleration, the inverse
-        kinematic weights, the hyper-parameters (learning and gating on).
+        ``(xd, xdd_d, Wk, hyper, target)`` (the 5 inputs after ``X``): home, zero desired
+        acceleration, the inverse kinematic weights, the hyper-parameters (learning and
+        gating on) and the reach's ``(start, goal) = (home, home)``.
     home : ndarray
         Home hand position [m].
     q_home : ndarray
@@ -245,17 +247,21 @@ def _observe(problem, X):
             np.asarray(g_fd, float).ravel(), D, cblocks)
 
 
-def _weight_direction(layout, ctrl, kind, lam, g):
-    """Two unit columns along which the flow moves the weights of ``kind`` ("w" or "v"):
-    ``W_j = lambda_j e_k g^T`` for every module j (rank-one rates of (8.4)/(8.7))."""
-    cols = np.zeros((layout.size, 2))
+def _weight_direction(layout, ctrl, kind, lam, g, per_module=False):
+    """Unit columns along which the flow moves the weights of ``kind`` ("w" or "v"):
+    ``W_j = lambda_j e_k g^T`` for every module j (rank-one rates of (8.4)/(8.7)), two
+    columns; with ``per_module`` (forward models that learn from their own errors) the
+    ``e_k g^T`` of each module apart, ``2 N`` columns."""
     b = layout.blocks
-    for k in range(2):
-        for j in range(ctrl.n):
+    mods = [[j] for j in range(ctrl.n)] if per_module else [list(range(ctrl.n))]
+    cols = np.zeros((layout.size, 2 * len(mods)))
+    for c, group in enumerate(mods):
+        for k in range(2):
             e = np.zeros(2)
             e[k] = 1.0
-            cols[b[f"{kind}{j + 1}"], k] = lam[j] * np.kron(g, e)  # vec(e g^T), col-major
-        cols[:, k] /= np.linalg.norm(cols[:, k])
+            for j in group:   # vec(e g^T), column-major
+                cols[b[f"{kind}{j + 1}"], 2 * c + k] = lam[j] * np.kron(g, e)
+            cols[:, 2 * c + k] /= np.linalg.norm(cols[:, 2 * c + k])
     return cols
 
 
@@ -373,8 +379,25 @@ def at_rest_equilibrium(problem: AtRestProblem, X0=None, lam0=None, tol=1e-12,
         E = np.zeros((lay.size, idx.size))
         E[idx, np.arange(idx.size)] = 1.0
         groups[blk] = (E, [f"{blk}[{i}]" for i in range(idx.size)])
+    _check_simplex("lambda" + (" (frozen)" if "lambda" in problem.frozen else ""), lam,
+                   strict="lambda" in groups)
+    _check_accumulators(problem, X0)
+    if "sigma2" in groups and own_errors(ctrl):
+        raise st.EquilibriumError(
+            f"sigma2 has no positive equilibrium at rest under the {ctrl.strategy.name} "
+            "strategy: each forward model learns from its own error, which vanishes at "
+            "rest, so (5.6) drives sigma^2 to 0 (where its likelihood is singular); hold "
+            "it: at_rest_spectrum(ctrl, freeze=('sigma2',)) keeps the controller's values")
+    if "lambda" in groups:  # solved on the simplex: log-odds against the last module
+        groups["lambda"] = (None, [f"log(lambda_{i + 1} / lambda_{ctrl.n})"
+                                   for i in range(ctrl.n - 1)])
+    own = own_errors(ctrl)
     for kind, g in (("w", g_id), ("v", g_fd)):
         if all(f"{kind}{j + 1}" in problem.frozen for j in range(ctrl.n)):
+            continue
+        if kind == "v" and own:  # each forward model's own error must vanish
+            groups[kind] = (_weight_direction(lay, ctrl, kind, lam, g, per_module=True),
+                            [f"v{j + 1}: e_{k} g^T" for j in range(ctrl.n) for k in (1, 2)])
             continue
         groups[kind] = (_weight_direction(lay, ctrl, kind, lam, g),
                         [f"{kind}: lambda_j e_{k} g^T" for k in (1, 2)])
@@ -387,10 +410,13 @@ def at_rest_equilibrium(problem: AtRestProblem, X0=None, lam0=None, tol=1e-12,
         use = [k for k in stage if k in groups]
         if not use:
             continue
-        P = np.column_stack([groups[k][0] for k in use])
-        z = _projected_newton(problem, X, P, tol, max_iter)
-        X = X + P @ z
+        lin = [k for k in use if k != "lambda"]
+        P = (np.column_stack([groups[k][0] for k in lin]) if lin
+             else np.zeros((lay.size, 0)))
+        X = _projected_newton(problem, X, P, tol, max_iter,
+                              np.arange(lay.size)[b["lambda"]] if "lambda" in use else None)
     names = tuple(n for k in groups for n in groups[k][1])
+    _check_simplex("lambda", X[b["lambda"]], strict=False)
     r = problem.rate(X)
     rmax = float(np.abs(r).max())
     if not rmax <= residual_tol:
@@ -415,16 +441,135 @@ def at_rest_equilibrium(problem: AtRestProblem, X0=None, lam0=None, tol=1e-12,
     return X, info
 
 
-def _projected_newton(problem, X0, P, tol, max_iter):
-    """Newton on ``P^T F(X0 + P z) = 0`` for ``z`` (columns of P orthonormal per group)."""
-    zsym = ca.MX.sym("z", P.shape[1])
+def _projected_newton(problem, X0, P, tol, max_iter, lam_idx=None):
+    """Newton on ``P^T F(X(z)) = 0`` (columns of P orthonormal per group) and, with
+    ``lam_idx``, on the rates of the N - 1 log-odds ``log(lambda_i / lambda_N)``;
+    returns ``X(z)`` at the solution.
+
+    ``X(z) = X0 + P z_lin`` with, for ``lam_idx``, lambda replaced by
+    ``softmax(log lambda0 + [a, 0])`` (``a``: the last N - 1 unknowns), so that lambda
+    stays on the simplex whatever Newton does (the strategies' lambda rates are tangent
+    to the simplex on it, so the N - 1 log-odds rates vanish exactly where every lambda
+    row does; the rows themselves are checked with the residual)."""
+    nlin = P.shape[1]
+    na = 0 if lam_idx is None else len(lam_idx) - 1
+    zsym = ca.MX.sym("z", nlin + na)
     syms = [ca.MX.sym(problem.F.name_in(i), problem.F.sparsity_in(i))
             for i in range(1, problem.F.n_in())]
-    res = ca.mtimes(ca.DM(P.T), problem.F(ca.DM(X0) + ca.mtimes(ca.DM(P), zsym), *syms))
+    Xs = ca.DM(X0) + (ca.mtimes(ca.DM(P), zsym[:nlin]) if nlin else 0)
+    if na:
+        lam0 = np.asarray(X0[lam_idx], float)
+        v = ca.DM(np.log(lam0)) + ca.vertcat(zsym[nlin:], 0)
+        w = ca.exp(v - ca.mmax(v))
+        sel = np.zeros((X0.size, lam_idx.size))
+        sel[lam_idx, np.arange(lam_idx.size)] = 1.0
+        Xs = Xs + ca.mtimes(ca.DM(sel), w / ca.sum1(w) - ca.DM(lam0))
+    Fx = problem.F(Xs, *syms)
+    res = ca.mtimes(ca.DM(P.T), Fx) if nlin else ca.MX(0, 1)
+    if na:  # d/dt log(lambda_i / lambda_N): the lambda rows in the log-odds unknowns
+        lam = Xs[[int(i) for i in lam_idx]]
+        dlog = Fx[[int(i) for i in lam_idx]] / lam
+        res = ca.vertcat(res, dlog[:na] - dlog[na])
     G = ca.Function("projected_rate", [zsym, *syms], [res])
-    return st.find_equilibrium(G, np.zeros(P.shape[1]), *problem.args, tol=tol,
-                               residual_tol=np.inf, max_iter=max_iter,
-                               linear_solver="csparse")
+    if na:
+        z = _damped_newton(G, nlin + na, problem.args, tol, max_iter, na)
+    else:
+        z = st.find_equilibrium(G, np.zeros(nlin), *problem.args, tol=tol,
+                                residual_tol=np.inf, max_iter=max_iter,
+                                linear_solver="csparse")
+    return np.asarray(ca.Function("embed", [zsym], [Xs])(z), float).ravel()
+
+
+def _damped_newton(G, n, args, tol, max_iter, na=0):
+    """Newton on the small system ``G(z, *args) = 0`` with backtracking on ``|G|`` (the
+    log-odds of lambda, the last ``na`` unknowns, make the rates exponential in them,
+    where a full step can overshoot into overflow). From ``z = 0`` and, failing that,
+    from the log-odds moved by 5, -5, 10, -10, 20, -20 (``|G|`` can have a local
+    minimum between the start and the root): the first root found, the nearest start
+    first. A start that stalls below 1e-6 (the rounding floor of an ill-conditioned
+    step) is accepted; every row of F is checked afterwards."""
+    z_ = ca.MX.sym("z", n)
+    syms = [ca.MX.sym(G.name_in(i), G.sparsity_in(i)) for i in range(1, G.n_in())]
+    g = G(z_, *syms)
+    GJ = ca.Function("projected_rate_jac", [z_, *syms], [g, ca.jacobian(g, z_)])
+
+    def at(z):
+        r, J = GJ(z, *args)
+        return np.asarray(r, float).ravel(), np.asarray(J, float)
+
+    def solve(z):
+        r, J = at(z)
+        for _ in range(int(max_iter)):
+            norm = float(np.linalg.norm(r))
+            if not np.isfinite(norm):
+                return None, np.inf
+            if np.abs(r).max() < tol:
+                return z, 0.0
+            dz = np.linalg.lstsq(J, -r, rcond=None)[0]
+            t = 1.0
+            while t > 1e-6:
+                zn = z + t * dz
+                rn, Jn = at(zn)
+                if np.all(np.isfinite(rn)) and np.linalg.norm(rn) < (1 - 1e-4 * t) * norm:
+                    break
+                t *= 0.5
+            else:  # no decrease: at the rounding floor (the residual check decides)
+                small = float(np.abs(r).max())
+                return (z, small) if small < 1e-6 else (None, small)
+            z, r, J = zn, rn, Jn
+        return None, float(np.abs(r).max())
+
+    best = np.inf
+    for shift in (0.0, 5.0, -5.0, 10.0, -10.0, 20.0, -20.0) if na else (0.0,):
+        z0 = np.zeros(n)
+        z0[n - na:] = shift
+        z, res = solve(z0)
+        if z is not None:
+            return z
+        best = min(best, res)
+    raise st.EquilibriumError(f"damped Newton for {G.name()} (lambda on the simplex) did "
+                              f"not converge from any start: smallest max |G| = "
+                              f"{best:.3g} > tol={tol} (max_iter={max_iter})")
+
+
+def own_errors(ctrl):
+    """Whether ``ctrl``'s forward models learn from their own errors (the strategy's
+    ``fd_error``, else the controller's), not the blended one of (5.10)."""
+    return (ctrl.strategy.fd_error or ctrl.params.fd_error) == "own"
+
+
+def _check_simplex(name, lam, strict):
+    """``EquilibriumError`` unless ``lam`` is on the simplex (>= 0, or > 0 when it is
+    solved for: its log-odds must exist; sum 1 within 1e-9)."""
+    lam = np.asarray(lam, float)
+    low = bool(np.all(lam > 0)) if strict else bool(np.all(lam >= 0))
+    if not (low and abs(lam.sum() - 1) <= 1e-9):
+        raise st.EquilibriumError(
+            f"{name} = {lam.tolist()} is off the simplex (each "
+            f"{'> 0' if strict else '>= 0'}, sum 1 within 1e-9; sum {lam.sum():.12g})")
+
+
+def _check_accumulators(problem, X0):
+    """``EquilibriumError`` (one line) when an entry of the strategy's state ``z`` that
+    is solved for has a rate that does not depend on ``z`` and is not zero at ``X0``: an
+    accumulator (e.g. the consolidating strategies' competent-use integral,
+    ``dz_i/dt = lambda_i c_i``), which grows without bound at rest."""
+    lay = problem.layout
+    sl = lay.blocks.get("z")
+    if "z" in problem.frozen or sl is None or sl.stop == sl.start:
+        return
+    idx = np.arange(lay.size)[sl]
+    A = st.jvp(problem.F, X0, *problem.args)
+    rate = problem.rate(X0)[idx]
+    dzz = np.column_stack([(A @ _unit(lay.size, i))[idx] for i in idx])
+    bad = [k for k in range(idx.size) if not np.any(dzz[k]) and rate[k] != 0]
+    if bad:
+        name = problem.ctrl.strategy.name
+        raise st.EquilibriumError(
+            f"the {name} strategy's state z{bad} has no equilibrium at rest: its rate "
+            f"[{', '.join(f'{v:.3g}' for v in rate[bad])}] does not depend on z (it accumulates "
+            "without bound); hold it: at_rest_spectrum(ctrl, freeze=('z',)) keeps the "
+            "controller's values, freeze={'z': [...]} given ones")
 
 
 # --------------------------------------------------------------------------- spectra
@@ -839,13 +984,24 @@ class AtRestAnalysis:
 
 
 def at_rest_spectrum(ctrl: Controller, field=None, home=None, lam0=None, arnoldi_k=0,
-                     seed=0):
+                     seed=0, freeze=None):
     """Equilibrium and complete spectrum of a controller at rest, in one call.
 
     The continuous form of ``ctrl`` (:func:`continuous_form`, boundary layers off), its
     coupled system at ``home`` in the context ``field`` (:func:`at_rest_problem`), the
-    equilibrium nearest its present weights (:func:`at_rest_equilibrium`) and the
-    complete spectrum by the low-rank factorisation (:func:`low_rank_spectrum`).
+    equilibrium nearest its present weights (:func:`at_rest_equilibrium`; lambda solved
+    on the simplex) and the complete spectrum by the low-rank factorisation
+    (:func:`low_rank_spectrum`).
+
+    What is solved for and what is held. At rest every module's prediction error is its
+    own estimate ``e_i = -xdd_hat_i`` and, with the variances free, (8.9) gives
+    ``sigma_i^2 = alpha |e_i|^2``: the soft max (8.10) of ``-|e_i|^2 / sigma_i^2 =
+    -1 / alpha`` is uniform, so the equilibrium has ``lambda = 1/N`` whatever the
+    training left (the soft-max and Bayesian strategies alike). To analyse the trained
+    split, hold the variances (and lambda) at the trained values with ``freeze``. The
+    consolidating strategies' state ``z`` (competent use) only accumulates
+    (``dz_i/dt = lambda_i c_i > 0``): it has no equilibrium at rest, and unless it is
+    frozen the call raises one line saying so.
 
     Parameters
     ----------
@@ -856,11 +1012,17 @@ def at_rest_spectrum(ctrl: Controller, field=None, home=None, lam0=None, arnoldi
     home : array-like, optional
         Home hand position [m] (0, 0.35).
     lam0 : array-like, optional
-        Starting responsibilities of the Newton solve (uniform by default).
+        Starting responsibilities of the Newton solve (uniform by default), or the held
+        values when ``lambda`` is frozen without values.
     arnoldi_k : int
         Leading eigenvalues cross-checked by Arnoldi on Jacobian-vector products (0: none).
     seed : int
         Seed of the Arnoldi start vector.
+    freeze : iterable of str or dict, optional
+        Blocks among ``"lambda"``, ``"sigma2"``, ``"z"`` held fixed (their rates set to
+        zero, :func:`at_rest_problem`): names hold the controller's present values (e.g.
+        the trained ones; ``lam0`` for lambda if given), a dict maps names to the values
+        to hold. A frozen lambda must lie on the simplex.
 
     Returns
     -------
@@ -869,7 +1031,10 @@ def at_rest_spectrum(ctrl: Controller, field=None, home=None, lam0=None, arnoldi
     Raises
     ------
     symmotor.analysis.stability.EquilibriumError
-        When Newton finds no equilibrium.
+        When Newton finds no equilibrium, when the strategy's state has none at rest (an
+        accumulator that is not frozen), or when lambda is off the simplex.
+    ValueError
+        For an unknown block in ``freeze`` or values of the wrong size.
 
     Examples
     --------
@@ -887,8 +1052,45 @@ def at_rest_spectrum(ctrl: Controller, field=None, home=None, lam0=None, arnoldi
     (520, 520)
     >>> print(a.summary().splitlines()[1])  # doctest: +ELLIPSIS
     eigenvalues: ... stable, ... neutral, ... unstable
+
+    The consolidating strategies' usage state has no equilibrium at rest; held at the
+    controller's values with the variances, lambda is solved on the simplex:
+
+    >>> c = Controller(mods, lam=[0.9, 0.1], sig2=[0.3, 0.72], strategy="consolidating")
+    >>> at_rest_spectrum(c)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    symmotor.analysis.stability.EquilibriumError: the consolidating strategy's state z[0, 1] has no equilibrium at rest: ...
+    >>> held = at_rest_spectrum(c, freeze=("sigma2", "z"))
+    >>> [round(v, 4) for v in held.equilibrium.lam], held.equilibrium.sig2
+    ([0.9943, 0.0057], [0.3, 0.72])
     """
-    problem = at_rest_problem(continuous_form(ctrl), home=home, field=field)
+    allowed = ("lambda", "sigma2", "z")
+    if freeze is None:
+        freeze = {}
+    if isinstance(freeze, str):
+        freeze = (freeze,)
+    values = dict(freeze) if isinstance(freeze, dict) else {k: None for k in freeze}
+    unknown = sorted(set(values) - set(allowed))
+    if unknown:
+        raise ValueError(f"freeze: unknown block(s) {unknown}; allowed: {list(allowed)}")
+    own = {"lambda": ctrl.lam if lam0 is None else lam0, "sigma2": ctrl.sig2, "z": ctrl.z}
+    held = {}
+    for k, v in values.items():
+        arr = np.asarray(own[k] if v is None else check_finite(f"freeze[{k!r}]", v),
+                         float).ravel()
+        if arr.size != np.size(own[k]):
+            raise ValueError(f"freeze[{k!r}] has {arr.size} numbers, the controller's "
+                             f"{k} {np.size(own[k])}")
+        held[k] = arr
+    if "lambda" in held:
+        _check_simplex("frozen lambda", held["lambda"], strict=False)
+    cc = continuous_form(ctrl, lam=held.get("lambda"), sig2=held.get("sigma2"))
+    if "z" in held:
+        cc.z = held["z"]
+    problem = at_rest_problem(cc, home=home, field=field, frozen=tuple(held))
+    if "lambda" in held:
+        lam0 = held["lambda"]
     lam0 = np.full(ctrl.n, 1.0 / ctrl.n) if lam0 is None else lam0
     X, info = at_rest_equilibrium(problem, lam0=lam0)
     spec = low_rank_spectrum(problem, X, arnoldi_k=arnoldi_k, seed=seed)
