@@ -1,0 +1,105 @@
+"""The full controller at rest for every strategy (symmotor.analysis.atrest): frozen
+coordinates, one-line errors where a state has no equilibrium, lambda on the simplex."""
+import numpy as np
+import pytest
+
+from symmotor.analysis import atrest
+from symmotor.analysis.stability import EquilibriumError
+from symmotor.control.controller import Controller
+from symmotor.recipes import empty_module
+
+
+def make(strategy="softmax", lam=(0.9, 0.1), sig2=(0.3, 0.72), seed=0):
+    rng = np.random.default_rng(seed)
+    mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
+    for m in mods:
+        m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
+        m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
+    return Controller(mods, lam=list(lam), sig2=list(sig2), strategy=strategy)
+
+
+def on_simplex(lam):
+    lam = np.asarray(lam)
+    return bool(np.all(lam >= 0) and abs(lam.sum() - 1) < 1e-12)
+
+
+@pytest.mark.parametrize("strategy", ["consolidating", "pooled"])
+def test_accumulating_state_raises_one_line(strategy):
+    with pytest.raises(EquilibriumError) as exc:
+        atrest.at_rest_spectrum(make(strategy))
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert f"the {strategy} strategy's state z[0, 1] has no equilibrium at rest" in msg
+    assert "freeze=('z',)" in msg
+
+
+@pytest.mark.parametrize("strategy", ["bayes", "consolidating", "pooled"])
+def test_own_error_variances_raise_one_line(strategy):
+    with pytest.raises(EquilibriumError) as exc:
+        atrest.at_rest_spectrum(make(strategy), freeze=("z",))
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith("sigma2 has no positive equilibrium")
+    assert strategy in msg
+
+
+@pytest.mark.parametrize("strategy", ["softmax", "bayes", "consolidating", "pooled"])
+def test_frozen_variances_and_usage(strategy):
+    ctrl = make(strategy)
+    a = atrest.at_rest_spectrum(ctrl, freeze=("sigma2", "z"))
+    eq = a.equilibrium
+    assert eq.residual < 1e-9 and on_simplex(eq.lam)
+    assert eq.sig2 == ctrl.sig2.tolist()
+    b = a.problem.layout.blocks
+    np.testing.assert_array_equal(a.X[b["z"]], ctrl.z)
+    assert sum(a.spectrum.counts.values()) == a.spectrum.n
+    # The variances and usage are held: their rates are zero at the equilibrium.
+    r = a.problem.rate(a.X)
+    assert np.all(r[b["sigma2"]] == 0) and np.all(r[b["z"]] == 0)
+
+
+def test_split_is_the_trained_one_only_when_held():
+    # With sigma^2 free, (8.9) makes every module's normalised error 1 / alpha, so the
+    # equilibrium lambda is uniform whatever the controller's lambda was.
+    ctrl = make("softmax", lam=(0.9, 0.1))
+    free = atrest.at_rest_spectrum(ctrl).equilibrium
+    assert free.lam == [0.5, 0.5]
+    held = atrest.at_rest_spectrum(ctrl, freeze={"lambda": [0.9, 0.1], "sigma2": [0.3, 0.72]})
+    np.testing.assert_array_equal(held.equilibrium.lam, [0.9, 0.1])
+    np.testing.assert_array_equal(held.equilibrium.sig2, [0.3, 0.72])
+    assert held.equilibrium.residual < 1e-9
+
+
+def test_frozen_lambda_off_the_simplex_is_refused():
+    with pytest.raises(EquilibriumError, match=r"frozen lambda = \[1.041, -0.041\] is off "
+                                               r"the simplex"):
+        atrest.at_rest_spectrum(make(), freeze={"lambda": [1.041, -0.041], "sigma2": None})
+    with pytest.raises(ValueError, match="unknown block"):
+        atrest.at_rest_spectrum(make(), freeze=("arm",))
+    with pytest.raises(ValueError, match="has 3 numbers"):
+        atrest.at_rest_spectrum(make(), freeze={"sigma2": [1.0, 2.0, 3.0]})
+
+
+@pytest.mark.parametrize("sig2", [(0.3, 0.72), (0.1, 0.72), (0.72, 0.05)])
+def test_solved_lambda_stays_on_the_simplex(sig2):
+    # Held variances far apart put the equilibrium near an edge, where a linear Newton
+    # step in lambda leaves the simplex; the log-odds cannot.
+    for strategy in ("softmax", "bayes"):
+        eq = atrest.at_rest_spectrum(make(strategy, sig2=sig2),
+                                     freeze=("sigma2",)).equilibrium
+        assert eq.residual < 1e-9 and on_simplex(eq.lam), (strategy, eq)
+
+
+def test_solved_lambda_must_start_inside():
+    pb = atrest.at_rest_problem(atrest.continuous_form(make()))
+    with pytest.raises(EquilibriumError, match=r"lambda = \[1.0, 0.0\] is off the simplex "
+                                               r"\(each > 0"):
+        atrest.at_rest_equilibrium(pb, lam0=[1.0, 0.0])
+
+
+def test_problem_docstring_counts_match():
+    pb = atrest.at_rest_problem(atrest.continuous_form(make()))
+    doc = atrest.AtRestProblem.__doc__
+    assert f"({pb.F.n_in()} inputs)" in doc
+    assert f"(the {len(pb.args)} inputs after ``X``)" in doc
+    assert len(pb.args) == pb.F.n_in() - 1
+    assert pb.rate(pb.state()).shape == (pb.layout.size,)
