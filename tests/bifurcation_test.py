@@ -165,3 +165,26 @@ def test_responsibility_regimes_on_an_s_shaped_branch():
             assert st == [1] and u == d == 1
         else:
             assert st == [1, 2] and (u, d) == (2, 1)
+
+
+@pytest.mark.parametrize("strategy", ["consolidating", "softmax", "cued"])
+def test_gating_cycle_ad_jacobian_matches_central_differences(strategy):
+    # The AD Jacobian of map 2 (coordinates and the curl gain) against central
+    # differences of the map itself; cued carries its predictor state z in y.
+    rng = np.random.default_rng(0)
+    mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
+    for m in mods:
+        m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
+        m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
+    ctrl = Controller(mods, lam=[0.7, 0.3], sig2=[0.3, 0.72], strategy=strategy)
+    gc = bf.GatingCycle(ctrl)
+    assert gc.active_z == (strategy == "cued")
+    y = gc.pack([0.7, 0.3], ctrl.sig2, ctrl.z)
+    Ja, Jpa = gc.jacobian_ad(y, 1.0)
+    h = 1e-5
+    Jc = np.column_stack([(gc(y + h * e, 1.0) - gc(y - h * e, 1.0)) / (2 * h)
+                          for e in np.eye(gc.n)])
+    Jpc = (gc(y, 1.0 + h) - gc(y, 1.0 - h)) / (2 * h)
+    np.testing.assert_allclose(Ja, Jc, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(Jpa, Jpc, rtol=0, atol=1e-7)
+    assert np.abs(Jpa).max() > 1e-2   # the field gain moves the map

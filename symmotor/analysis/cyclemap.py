@@ -314,7 +314,7 @@ class CycleMap:
 
         return spla.LinearOperator((self.dim, self.dim), matvec=mv, dtype=float)
 
-    def block_jacobian(self, y, block, method="ad"):
+    def block_jacobian(self, y, block, method="ad", h=1e-6):
         """The square sub-Jacobian ``d Phi[block] / d y[block]`` (e.g. lambda, sigma^2),
         by one product per column.
 
@@ -327,9 +327,11 @@ class CycleMap:
         method : {"ad", "fd"}
             Products by forward-mode AD or central differences
             (:meth:`jacobian_operator`).
+        h : float
+            Difference step of ``method="fd"`` (:meth:`jacobian_operator`).
         """
         idx = self.indices(block)
-        op = self.jacobian_operator(y, method=method)
+        op = self.jacobian_operator(y, method=method, h=h)
         cols = []
         for i in idx:
             e = np.zeros(self.dim)

@@ -38,6 +38,7 @@ import numpy as np
 
 from symmotor.analysis import atrest
 from symmotor.analysis.armlinear import feedback_error_step_limit
+from symmotor.analysis.cyclemap import GatingTangent
 from symmotor.analysis.continuation import (SpecialPoint, continue_equilibria,
                                             continue_fixed_points, continue_special_point,
                                             numeric_function)
@@ -402,6 +403,38 @@ class GatingCycle:
         return numeric_function(self, self.n, 1, h=1e-7, central=False, parallel=True,
                                 name="gating_cycle")
 
+    def jacobian_ad(self, y, p):
+        """``(J_y, J_p)`` of the map at ``(y, p)`` by forward-mode AD through the
+        controller's step (:class:`~symmotor.analysis.cyclemap.GatingTangent`, one
+        direction per coordinate and one for ``p``): the exact Jacobian that the
+        difference one of :meth:`function` approximates."""
+        N = self.ctrl.n
+        lam, sig2, z = self.unpack(y)
+        n, nz = self.n, z.size
+        k = n + 1
+        if getattr(self, "_tangent", None) is None:
+            self._tangent = GatingTangent(self.ctrl, k)
+        tan = self._tangent
+        Dlam, Dsig, Dz = np.zeros((N, k)), np.zeros((N, k)), np.zeros((nz, k))
+        for i in range(N - 1):          # d lambda / d log(lambda_i / lambda_N)
+            Dlam[:, i] = lam * ((np.arange(N) == i) - lam[i])
+        for i in range(N):              # d sigma^2 / d log sigma_i^2
+            Dsig[i, N - 1 + i] = sig2[i]
+        if self.active_z:
+            Dz[:, 2 * N - 1:n] = np.eye(nz)
+        Dh = np.zeros((tan.n_hyper, k))
+        Dh[self.ctrl.hyper_names.index("b_c"), n] = B_UNIT
+        hy = self.ctrl.hyper({"b_c": float(B_UNIT * p)}, learn=False, gate=True, cue=self.cue)
+        for g in self.goals:
+            lam, sig2, z, Dlam, Dsig, Dz = tan.reach(self.start, g, lam, sig2, z, Dlam, Dsig,
+                                                     Dz, hy, Dh)
+        rows = [Dlam[i] / lam[i] - Dlam[N - 1] / lam[N - 1] for i in range(N - 1)]
+        rows += [Dsig[i] / sig2[i] for i in range(N)]
+        if self.active_z:
+            rows += list(Dz)
+        J = np.vstack(rows)
+        return J[:, :n], J[:, n]
+
     def settle(self, y, b_c, cycles):
         """``y`` after ``cycles`` iterations of the map at ``b_c``."""
         for _ in range(int(cycles)):
@@ -483,6 +516,7 @@ def _responsibility(ctx, name, bud):
     agrees = bool(sim_hyst == hysteresis and all(
         sim_up[k] == up[j] and sim_down[k] == down[j] for k, j in enumerate(on_grid)))
     hold = _hold(gc, branches, regimes, ctrl.n, bud["hold_cycles"])
+    checks = _jacobian_checks(gc, P, branches)
     res = {
         "folds_b_c": folds, "hysteresis": hysteresis,
         "responsible_module": {"b_c": grid.tolist(), "module": up,
@@ -503,6 +537,8 @@ def _responsibility(ctx, name, bud):
                  "switch_down_between": _switch(values, sim_down)},
         "hold": hold,
         "hold_confirms_folds": bool(hold) and all(h["confirmed"] for h in hold),
+        "jacobian_checks": checks,
+        "reliable": bool(checks) and all(c["reliable"] for c in checks),
         **_lambda_summary(branches, ctrl.n),
         "slowest_multiplier": _slowest(branches),
         "state": {"coordinates": "log-odds of lambda, log sigma^2"
@@ -511,6 +547,30 @@ def _responsibility(ctx, name, bud):
         "cycles_run": gc.cycles, "map_evaluations": P.evaluations,
         "wall_s": time.time() - t0}
     return res, branches, (ramp_b, ramp_lam)
+
+
+#: Largest difference between the multipliers of the difference Jacobian and of the AD
+#: one accepted at a checked branch point (the differences' relative error is ~1e-7).
+JACOBIAN_TOL = 1e-4
+
+
+def _jacobian_checks(gc, P, branches):
+    """At the first point of every branch, the multipliers of the difference Jacobian
+    (what the continuation used) against those of the AD Jacobian
+    (:meth:`GatingCycle.jacobian_ad`), and ``dP/dp`` likewise."""
+    out = []
+    for br in branches:
+        y, p = np.asarray(br.x[0], float), float(br.p[0])
+        Jf, Jpf = P.jacobians(y, [p])
+        Ja, Jpa = gc.jacobian_ad(y, p)
+        mf, ma = np.linalg.eigvals(Jf), np.linalg.eigvals(Ja)
+        diff = float(max(np.min(np.abs(mf - m)) for m in ma))
+        dp = float(np.max(np.abs(np.ravel(Jpf) - Jpa)) / max(1.0, np.max(np.abs(Jpa))))
+        out.append({"b_c": float(B_UNIT * p),
+                    "multipliers_abs_ad": sorted(np.abs(ma).tolist(), reverse=True),
+                    "multiplier_difference": diff, "dp_relative_difference": dp,
+                    "reliable": bool(diff <= JACOBIAN_TOL and dp <= JACOBIAN_TOL)})
+    return out
 
 
 def _trace_branches(ctx, name, gc, P, bud, opts):

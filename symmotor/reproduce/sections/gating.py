@@ -87,7 +87,14 @@ def _cycle_proof(ctx, ctrl, b_c, lam):
                            method="fd", maxiter=60 if not ctx.quick else 10)
     mu = np.asarray(sp.multipliers)
     gate_mu = np.asarray([complex(*m) for m in sp.gating_block["multipliers"]])
+    # Step study of the exact block: the same products at a 10x larger step.
+    coarse = np.linalg.eigvals(cmap.block_jacobian(y, ["lambda", "sigma2"], method="fd",
+                                                   h=1e-5))
+    gate_err = float(max(np.min(np.abs(coarse - m)) for m in gate_mu))
     return {"active_multipliers": [[float(m.real), float(m.imag)] for m in mu],
+            "gating_block_step_difference": gate_err,
+            "reliable": bool(sp.arnoldi_converged and gate_err <= 1e-3 * max(
+                1.0, float(np.max(np.abs(gate_mu))))),
             "active_blocks": [sp.block_names[int(np.argmax(r))] for r in sp.shares],
             "max_abs_active": float(np.max(np.abs(mu))) if mu.size else None,
             "gating_block_multipliers": [[float(m.real), float(m.imag)] for m in gate_mu],
@@ -139,7 +146,7 @@ def _evaluate(ctrl, references):
         *(out["lambda"][k] for k in keys), errors=[out["validation_rms_mm"][k] for k in keys],
         references=references)
     out["outcome"] = out["outcome_detail"]["outcome"]
-    stable = all(abs(stab[k]["multiplier"]) < 1 for k in stab)
+    stable = all(abs(stab[k]["multiplier"]) < 1 and stab[k]["reliable"] for k in stab)
     out["verdict"] = (f"{out['outcome']}; lambda cycle map "
                       + ("stable in both contexts" if stable else "not shown stable"))
     return out
@@ -223,7 +230,13 @@ def task3_stable(ctx):
                 f"learning on: largest |mu| of the active slow modes and the (lambda, "
                 f"sigma^2) block {worst:.4g} "
                 + ("(inside the unit circle up to the neutral directions)"
-                   if worst <= 1 + NEUTRAL_TOL else "(outside the unit circle)"))
+                   if worst <= 1 + NEUTRAL_TOL else "(outside the unit circle)")
+                + ("" if all(c["arnoldi_converged"] for c in cyc) else
+                   " [not reliable: Arnoldi not converged]")
+                + ("" if all(c["gating_block_step_difference"] <= 1e-3 * max(
+                    1.0, c["max_abs_gating"]) for c in cyc) else
+                   " [not reliable: the (lambda, sigma^2) block changes by more than 1e-3 "
+                   "between difference steps 1e-6 and 1e-5]"))
         ev.update(moves=len(spec.schedule()), wall_s=wall, sim_s=hist["sim_s"],
                   lambda_history=hist["lambda_history"])
         comparison[name] = ev
@@ -239,7 +252,8 @@ def task3_stable(ctx):
                     f"{1 if key == 'context1' else 2})", ev["validation_rms_mm"][key])
             fp = ev["stability"][key]
             ctx.row(f"task3_stable [{name}] {key} lambda cycle fixed point / multiplier",
-                    "-", f"{fp['lambda'][0]:.3g} / {fp['multiplier']:.3g}")
+                    "-", f"{fp['lambda'][0]:.3g} / {fp['multiplier']:.3g}"
+                    + ("" if fp["reliable"] else " (not reliable: see multiplier_error)"))
             if "cycle" in fp:
                 cy = fp["cycle"]
                 act = ", ".join(f"{abs(complex(*m)):.3g} ({blk})" for m, blk in
@@ -272,8 +286,11 @@ def task3_stable(ctx):
              "(mean lambda over the reaches), then each context's error with its winning "
              "module alone. Stability: the map of lambda over one cycle of the 8 reaches "
              "(weights frozen, sigma^2 held) iterated to its fixed point; its multiplier "
-             "(log-odds coordinates) inside the unit circle means a stable periodic regime "
-             "of the gating. For the default strategy and the thesis's soft-max, also the "
+             "(log-odds coordinates, forward-mode AD through the controller's step, "
+             "cross-checked by differences and the iteration's contraction) inside the "
+             "unit circle means a stable periodic regime of the gating (of the frozen "
+             "models: with learning on, the module responsible in training also tracks "
+             "within each reach, so training's regime can differ). For the default strategy and the thesis's soft-max, also the "
              "cycle map of the whole slow state with learning on (boundary layers off, so "
              "that it is differentiable): the most active modes (largest |mu - 1|, Arnoldi "
              "on monodromy-vector products) and the whole (lambda, sigma^2) block; weight "
