@@ -19,8 +19,12 @@ compiled 5 ms move:
     cycle to those at its end, ``lam -> P(lam)``, by running the controller's reaches
     (2 modules). A fixed point of ``P`` is a periodic regime of the gating; its multiplier
     ``dP/dlam`` (taken in log-odds coordinates, which are smooth up to the simplex's
-    edges) is the Floquet multiplier of the lambda direction: inside the unit circle
-    means the regime is stable (:func:`lambda_fixed_point`).
+    edges; by AD, :func:`lambda_cycle_multiplier`) is the Floquet multiplier of the
+    lambda direction: inside the unit circle means the regime is stable
+    (:func:`lambda_fixed_point`). It is the regime of the frozen models; with learning
+    on (``learn=True``) the responsible module also learns within each reach, and the
+    regime can differ (a module whose forward model tracks the acceleration while it
+    learns keeps a context that its frozen model loses).
 
 Usage
 -----
@@ -49,9 +53,16 @@ Usage
        frozen = cyclemap.CycleMap(atrest.continuous_form(ctrl), learn=False)
        pc = cyclemap.periodic_cycle(frozen, y)
 
-5. Or, for two modules and the plain controller, the lambda map and its fixed point::
+5. Or, for two modules and the plain controller, the lambda map and its fixed point;
+   with learning frozen (the default) the multiplier is taken by forward-mode AD
+   through the controller's step (:class:`GatingTangent`: no boundary layer acts, the
+   map is smooth), cross-checked by a step study of central differences
+   (:func:`step_study`) and the iteration's contraction; with ``learn=True`` (the
+   regime of training, where the boundary layers make the map piecewise smooth) by the
+   step study alone, ``reliable`` False where its steps disagree::
 
-       cyclemap.lambda_fixed_point(ctrl, field={"b_c": 40.0}, cue=1.0)
+       fp = cyclemap.lambda_fixed_point(ctrl, field={"b_c": 40.0}, cue=1.0)
+       fp["multiplier"], fp["reliable"], fp["differences"], fp["contraction"]
 """
 from __future__ import annotations
 
@@ -709,6 +720,33 @@ class GatingTangent:
         Supplies the step and the frozen weights (read at each call).
     k : int
         Number of tangent directions.
+
+    Examples
+    --------
+    Two identical modules, variances frozen: over one reach of ``n_steps`` steps the
+    soft-max Euler step (5.5) maps a change of ``lambda_1 - lambda_2`` to
+    ``(1 - dt / tau_lambda) ** n_steps`` times itself.
+
+    >>> import numpy as np
+    >>> from symmotor.analysis.cyclemap import GatingTangent
+    >>> from symmotor.control.controller import Controller
+    >>> from symmotor.control.gating import Softmax
+    >>> from symmotor.model.params import MoveParams
+    >>> from symmotor.recipes import empty_module
+    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
+    >>> mods[0].fd.W = 0.05 * np.random.default_rng(0).standard_normal(mods[0].fd.W.shape)
+    >>> mods[1].fd.W = mods[0].fd.W.copy()
+    >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
+    ...                   strategy=Softmax(tau_sigma=1e300),
+    ...                   move=MoveParams(duration=0.1, sim_time=0.1))
+    >>> tan = GatingTangent(ctrl, k=1)
+    >>> hyper = ctrl.hyper(learn=False, gate=True)
+    >>> lam, sig2, z, Dlam, Dsig2, Dz = tan.reach(
+    ...     [0.0, 0.35], [0.0, 0.45], [0.6, 0.4], [1.0, 1.0], [], [[1.0], [-1.0]],
+    ...     [[0.0], [0.0]], np.zeros((0, 1)), hyper)
+    >>> r = (1 - ctrl.move.dt / ctrl.strategy.params.tau_lambda) ** ctrl.move.n_steps
+    >>> bool(np.allclose(Dlam.ravel(), [r, -r], rtol=0, atol=1e-14))
+    True
     """
 
     def __init__(self, ctrl: Controller, k=1):
