@@ -806,8 +806,10 @@ class GatingTangent:
             Dh, (self.n_hyper, self.k))
         dt = c.move.dt
         cuts = np.cumsum([0, ns, nl, nsig, nz])
-        for j in range(c.move.n_steps):
-            y, D = self._f(*st_, j * dt, target, *W, Wk, hyper, D, Dh)
+        fixed = [ca.DM(target), *[ca.DM(w) for w in W], ca.DM(Wk), ca.DM(hyper)]
+        Dh = ca.DM(Dh)
+        for j in range(c.move.n_steps):  # the constant inputs converted once per reach
+            y, D = self._f(*st_, j * dt, *fixed, D, Dh)
             y, D = np.asarray(y, float).ravel(), np.asarray(D, float).reshape(-1, self.k)
             st_ = [y[cuts[i]:cuts[i + 1]] for i in range(4)]
         if not (np.all(np.isfinite(y)) and np.all(np.isfinite(D))):

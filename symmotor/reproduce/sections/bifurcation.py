@@ -516,7 +516,6 @@ def _responsibility(ctx, name, bud):
     agrees = bool(sim_hyst == hysteresis and all(
         sim_up[k] == up[j] and sim_down[k] == down[j] for k, j in enumerate(on_grid)))
     hold = _hold(gc, branches, regimes, ctrl.n, bud["hold_cycles"])
-    checks = _jacobian_checks(gc, P, branches)
     res = {
         "folds_b_c": folds, "hysteresis": hysteresis,
         "responsible_module": {"b_c": grid.tolist(), "module": up,
@@ -537,15 +536,16 @@ def _responsibility(ctx, name, bud):
                  "switch_down_between": _switch(values, sim_down)},
         "hold": hold,
         "hold_confirms_folds": bool(hold) and all(h["confirmed"] for h in hold),
-        "jacobian_checks": checks,
-        "reliable": bool(checks) and all(c["reliable"] for c in checks),
         **_lambda_summary(branches, ctrl.n),
         "slowest_multiplier": _slowest(branches),
         "state": {"coordinates": "log-odds of lambda, log sigma^2"
                                  + (", z" if gc.active_z else ""),
                   "z_passive": not gc.active_z, "dimension": gc.n},
-        "cycles_run": gc.cycles, "map_evaluations": P.evaluations,
-        "wall_s": time.time() - t0}
+        "cycles_run": gc.cycles, "map_evaluations": P.evaluations}
+    # After the counts above: the checks' own cycles are not the continuation's.
+    res["jacobian_checks"] = checks = _jacobian_checks(gc, P, branches)
+    res["reliable"] = bool(checks) and all(c["reliable"] for c in checks)
+    res["wall_s"] = time.time() - t0
     return res, branches, (ramp_b, ramp_lam)
 
 
