@@ -560,8 +560,10 @@ def _jacobian_checks(gc, P, branches):
     (:meth:`GatingCycle.jacobian_ad`), and ``dP/dp`` likewise."""
     out = []
     for br in branches:
+        t0 = time.time()
         y, p = np.asarray(br.x[0], float), float(br.p[0])
         Jf, Jpf = P.jacobians(y, [p])
+        t1 = time.time()
         Ja, Jpa = gc.jacobian_ad(y, p)
         mf, ma = np.linalg.eigvals(Jf), np.linalg.eigvals(Ja)
         diff = float(max(np.min(np.abs(mf - m)) for m in ma))
@@ -569,7 +571,8 @@ def _jacobian_checks(gc, P, branches):
         out.append({"b_c": float(B_UNIT * p),
                     "multipliers_abs_ad": sorted(np.abs(ma).tolist(), reverse=True),
                     "multiplier_difference": diff, "dp_relative_difference": dp,
-                    "reliable": bool(diff <= JACOBIAN_TOL and dp <= JACOBIAN_TOL)})
+                    "reliable": bool(diff <= JACOBIAN_TOL and dp <= JACOBIAN_TOL),
+                    "wall_s": {"differences": t1 - t0, "ad": time.time() - t1}})
     return out
 
 
