@@ -1096,6 +1096,12 @@ def _note(ctx, home, maps, limit, fd_nodes, id_nodes):
                      "above the Hopf point ("
                      f"{'confirmed' if c['confirmed'] else 'NOT confirmed'}).")
     for name, (res, _, _) in maps.items():
+        if res.get("jacobian_checks"):
+            worst = max(c["multiplier_difference"] for c in res["jacobian_checks"])
+            parts.append(f"[{name}] the difference Jacobian of the gating cycle map against "
+                         "forward-mode AD through the controller's step at each branch's "
+                         f"start: multipliers within {worst:.2g} ("
+                         + ("reliable" if res["reliable"] else "NOT reliable") + ").")
         if not res["branches"]:
             parts.append(f"[{name}] gating cycle map: no periodic regime found ("
                          + "; ".join(res["errors"]) + ").")
