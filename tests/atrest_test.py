@@ -103,3 +103,27 @@ def test_problem_docstring_counts_match():
     assert f"(the {len(pb.args)} inputs after ``X``)" in doc
     assert len(pb.args) == pb.F.n_in() - 1
     assert pb.rate(pb.state()).shape == (pb.layout.size,)
+
+
+def test_linear_newton_would_leave_the_simplex_and_the_solve_does_not():
+    # Bayesian gating with the variances held far apart: Newton in lambda's own
+    # coordinates lands on the root of the rates outside the simplex (lambda_2 < 0);
+    # the solve refuses it and returns the root on the simplex.
+    ctrl = make("bayes", sig2=(0.72, 0.05))
+    pb = atrest.at_rest_problem(atrest.continuous_form(ctrl), frozen=("sigma2", "z"))
+    b = pb.layout.blocks
+    X0 = pb.state()
+    X0[b["lambda"]] = [0.5, 0.5]
+    _, g_id, g_fd, _, _ = atrest._observe(pb, X0)
+    groups = {}
+    for blk in ("arm", "lambda"):
+        idx = np.arange(pb.layout.size)[b[blk]]
+        E = np.zeros((pb.layout.size, idx.size))
+        E[idx, np.arange(idx.size)] = 1.0
+        groups[blk] = (E, [])
+    for kind, g in (("w", g_id), ("v", g_fd)):
+        groups[kind] = (atrest._weight_direction(pb.layout, pb.ctrl, kind, [0.5, 0.5], g), [])
+    linear = atrest._staged(pb, X0, groups, 1e-12, 60)[b["lambda"]]
+    assert linear.min() < -1e-3 and not on_simplex(linear)
+    X, info = atrest.at_rest_equilibrium(pb, lam0=[0.5, 0.5])
+    assert on_simplex(info.lam) and info.residual < 1e-9 and info.lam[1] > 0.99

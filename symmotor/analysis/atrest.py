@@ -388,33 +388,43 @@ def at_rest_equilibrium(problem: AtRestProblem, X0=None, lam0=None, tol=1e-12,
             "strategy: each forward model learns from its own error, which vanishes at "
             "rest, so (5.6) drives sigma^2 to 0 (where its likelihood is singular); hold "
             "it: at_rest_spectrum(ctrl, freeze=('sigma2',)) keeps the controller's values")
-    if "lambda" in groups:  # solved on the simplex: log-odds against the last module
-        groups["lambda"] = (None, [f"log(lambda_{i + 1} / lambda_{ctrl.n})"
-                                   for i in range(ctrl.n - 1)])
-    own = own_errors(ctrl)
     for kind, g in (("w", g_id), ("v", g_fd)):
         if all(f"{kind}{j + 1}" in problem.frozen for j in range(ctrl.n)):
-            continue
-        if kind == "v" and own:  # each forward model's own error must vanish
-            groups[kind] = (_weight_direction(lay, ctrl, kind, lam, g, per_module=True),
-                            [f"v{j + 1}: e_{k} g^T" for j in range(ctrl.n) for k in (1, 2)])
             continue
         groups[kind] = (_weight_direction(lay, ctrl, kind, lam, g),
                         [f"{kind}: lambda_j e_{k} g^T" for k in (1, 2)])
     # Staged Newton: (1) arm and inverse weights (u = theta, x = x_d), (2) forward
     # weights (blended estimate exact), (3) sigma^2 (linear: sigma^2 = alpha |e|^2),
-    # (4) lambda and z, (5) everything at once.
-    stages = [("arm", "w"), ("v",), ("sigma2",), ("lambda", "z"), tuple(groups)]
-    X = X0.copy()
-    for stage in stages:
-        use = [k for k in stage if k in groups]
-        if not use:
+    # (4) lambda and z, (5) everything at once. Lambda in its own coordinates first, in
+    # log-odds (on the simplex by construction) if that fails or leaves the simplex;
+    # forward models that learn from their own errors with the blended directions
+    # first (a module whose gate is ~0 keeps its error), then each module's own.
+    attempts = [(groups, False)]
+    if "lambda" in groups:
+        attempts.append((groups, True))
+    if own_errors(ctrl) and "v" in groups:
+        alt = dict(groups, v=(_weight_direction(lay, ctrl, "v", lam, g_fd, per_module=True),
+                              [f"v{j + 1}: e_{k} g^T" for j in range(ctrl.n)
+                               for k in (1, 2)]))
+        attempts += [(alt, False)] + ([(alt, True)] if "lambda" in groups else [])
+    X, errors = None, []
+    for grp, log_odds in attempts:
+        if log_odds:
+            grp = dict(grp, **{"lambda": (None, [f"log(lambda_{i + 1} / lambda_{ctrl.n})"
+                                                 for i in range(ctrl.n - 1)])})
+        try:
+            Xa = _staged(problem, X0, grp, tol, max_iter, lam)
+        except st.EquilibriumError as exc:
+            errors.append(str(exc))
             continue
-        lin = [k for k in use if k != "lambda"]
-        P = (np.column_stack([groups[k][0] for k in lin]) if lin
-             else np.zeros((lay.size, 0)))
-        X = _projected_newton(problem, X, P, tol, max_iter,
-                              np.arange(lay.size)[b["lambda"]] if "lambda" in use else None)
+        ra = float(np.abs(problem.rate(Xa)).max())
+        if _on_simplex(Xa[b["lambda"]]) and ra <= residual_tol:
+            X, groups = Xa, grp
+            break
+        errors.append(f"max |F| = {ra:.3g}, lambda {Xa[b['lambda']].tolist()}")
+        X, groups = (Xa, grp) if X is None and _on_simplex(Xa[b["lambda"]]) else (X, groups)
+    if X is None:
+        raise st.EquilibriumError("no at-rest equilibrium found: " + "; ".join(errors))
     names = tuple(n for k in groups for n in groups[k][1])
     _check_simplex("lambda", X[b["lambda"]], strict=False)
     r = problem.rate(X)
@@ -441,16 +451,47 @@ def at_rest_equilibrium(problem: AtRestProblem, X0=None, lam0=None, tol=1e-12,
     return X, info
 
 
-def _projected_newton(problem, X0, P, tol, max_iter, lam_idx=None):
-    """Newton on ``P^T F(X(z)) = 0`` (columns of P orthonormal per group) and, with
-    ``lam_idx``, on the rates of the N - 1 log-odds ``log(lambda_i / lambda_N)``;
-    returns ``X(z)`` at the solution.
+def _on_simplex(lam, tol=1e-9):
+    lam = np.asarray(lam, float)
+    return bool(np.all(lam >= 0) and abs(lam.sum() - 1) <= tol)
+
+
+def _staged(problem, X0, groups, tol, max_iter, lam_ref=None):
+    """The stages of :func:`at_rest_equilibrium`; a ``groups["lambda"]`` of ``None``
+    columns is solved in log-odds from ``lam_ref`` (:func:`_projected_newton`)."""
+    lay = problem.layout
+    lam_idx = np.arange(lay.size)[lay.blocks["lambda"]]
+    log_odds = "lambda" in groups and groups["lambda"][0] is None
+    stages = [("arm", "w"), ("v",), ("sigma2",), ("lambda", "z"), tuple(groups)]
+    X = X0.copy()
+    for stage in stages:
+        use = [k for k in stage if k in groups]
+        if not use:
+            continue
+        lin = [k for k in use if not (k == "lambda" and log_odds)]
+        P = (np.column_stack([groups[k][0] for k in lin]) if lin
+             else np.zeros((lay.size, 0)))
+        if log_odds and "lambda" in use:
+            X = _projected_newton(problem, X, P, tol, max_iter, lam_idx, lam_ref)
+        else:
+            X = X + P @ _projected_newton(problem, X, P, tol, max_iter)
+    return X
+
+
+def _projected_newton(problem, X0, P, tol, max_iter, lam_idx=None, lam_ref=None):
+    """Newton on ``P^T F(X0 + P z) = 0`` for ``z`` (columns of P orthonormal per group;
+    returns ``z``) or, with ``lam_idx``, also on the rates of the N - 1 log-odds
+    ``log(lambda_i / lambda_N)`` (returns ``X(z)`` at the solution).
 
     ``X(z) = X0 + P z_lin`` with, for ``lam_idx``, lambda replaced by
     ``softmax(log lambda0 + [a, 0])`` (``a``: the last N - 1 unknowns), so that lambda
     stays on the simplex whatever Newton does (the strategies' lambda rates are tangent
     to the simplex on it, so the N - 1 log-odds rates vanish exactly where every lambda
-    row does; the rows themselves are checked with the residual)."""
+    row does; the rows themselves are checked with the residual). Newton starts from
+    ``lam_ref`` (the lambda the equilibrium is sought near; ``X0``'s by default), then
+    from log-odds moved by 5, 10, 20 each way, then from ``X0``'s lambda: with several
+    equilibria (the gating can be bistable) the first found from the start nearest
+    ``lam_ref``."""
     nlin = P.shape[1]
     na = 0 if lam_idx is None else len(lam_idx) - 1
     zsym = ca.MX.sym("z", nlin + na)
@@ -471,23 +512,34 @@ def _projected_newton(problem, X0, P, tol, max_iter, lam_idx=None):
         dlog = Fx[[int(i) for i in lam_idx]] / lam
         res = ca.vertcat(res, dlog[:na] - dlog[na])
     G = ca.Function("projected_rate", [zsym, *syms], [res])
-    if na:
-        z = _damped_newton(G, nlin + na, problem.args, tol, max_iter, na)
-    else:
-        z = st.find_equilibrium(G, np.zeros(nlin), *problem.args, tol=tol,
-                                residual_tol=np.inf, max_iter=max_iter,
-                                linear_solver="csparse")
+    if not na:  # the linear form: the step z (X0 + P z), as Newton always did
+        return st.find_equilibrium(G, np.zeros(nlin), *problem.args, tol=tol,
+                                   residual_tol=np.inf, max_iter=max_iter,
+                                   linear_solver="csparse")
+    if na:  # from the reference lambda, then from log-odds moved by 5, 10, 20 each way
+        ref = (np.zeros(na) if lam_ref is None else
+               np.log(np.asarray(lam_ref, float)[:-1] / lam_ref[-1])
+               - np.log(lam0[:-1] / lam0[-1]))
+        starts = [ref + d for d in (0.0, 5.0, -5.0, 10.0, -10.0, 20.0, -20.0)]
+        starts += [np.zeros(na)] if np.any(ref != 0) else []
+        z = _damped_newton(G, nlin + na, problem.args, tol, max_iter, starts)
     return np.asarray(ca.Function("embed", [zsym], [Xs])(z), float).ravel()
 
 
-def _damped_newton(G, n, args, tol, max_iter, na=0):
+#: Largest change of a log-odds of lambda per Newton step of the at-rest solve.
+MAX_LOG_ODDS_STEP = 2.0
+
+
+def _damped_newton(G, n, args, tol, max_iter, starts):
     """Newton on the small system ``G(z, *args) = 0`` with backtracking on ``|G|`` (the
-    log-odds of lambda, the last ``na`` unknowns, make the rates exponential in them,
-    where a full step can overshoot into overflow). From ``z = 0`` and, failing that,
-    from the log-odds moved by 5, -5, 10, -10, 20, -20 (``|G|`` can have a local
-    minimum between the start and the root): the first root found, the nearest start
-    first. A start that stalls below 1e-6 (the rounding floor of an ill-conditioned
-    step) is accepted; every row of F is checked afterwards."""
+    log-odds of lambda, the last unknowns, make the rates exponential in them, where a
+    full step can overshoot into overflow, or jump to another equilibrium: a step moves
+    them by at most :data:`MAX_LOG_ODDS_STEP`), from each of ``starts`` in turn (the
+    last unknowns' values, the others 0): the first root found (``|G|`` can have a local
+    minimum between a start and the root). A start that stalls below
+    1e-6 (the rounding floor of an ill-conditioned step) is accepted; every row of F is
+    checked afterwards."""
+    na = len(starts[0])
     z_ = ca.MX.sym("z", n)
     syms = [ca.MX.sym(G.name_in(i), G.sparsity_in(i)) for i in range(1, G.n_in())]
     g = G(z_, *syms)
@@ -506,6 +558,9 @@ def _damped_newton(G, n, args, tol, max_iter, na=0):
             if np.abs(r).max() < tol:
                 return z, 0.0
             dz = np.linalg.lstsq(J, -r, rcond=None)[0]
+            big = float(np.abs(dz[n - na:]).max())
+            if big > MAX_LOG_ODDS_STEP:  # stay local: no jump to another equilibrium
+                dz *= MAX_LOG_ODDS_STEP / big
             t = 1.0
             while t > 1e-6:
                 zn = z + t * dz
@@ -520,9 +575,10 @@ def _damped_newton(G, n, args, tol, max_iter, na=0):
         return None, float(np.abs(r).max())
 
     best = np.inf
-    for shift in (0.0, 5.0, -5.0, 10.0, -10.0, 20.0, -20.0) if na else (0.0,):
+    for start in starts:
+        start = np.asarray(start, float)
         z0 = np.zeros(n)
-        z0[n - na:] = shift
+        z0[n - start.size:] = start
         z, res = solve(z0)
         if z is not None:
             return z
