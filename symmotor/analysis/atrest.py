@@ -324,6 +324,17 @@ def at_rest_equilibrium(problem: AtRestProblem, X0=None, lam0=None, tol=1e-12,
     two forward-weight coordinates; equations: the same rows, the weight rows projected
     on those directions (they are rank two: ``F_w = lambda_j u_err g^T``).
 
+    Lambda stays on the simplex: it is solved in its own coordinates first and, if
+    Newton fails there or lands off the simplex (the rates of the Bayesian strategies
+    have a second root outside it), in log-odds ``log(lambda_i / lambda_N)`` from
+    ``lam0`` (on the simplex by construction); a frozen or returned lambda off it raises.
+    Under strategies whose forward models learn from their own errors, the forward
+    weights move along the blended directions first (a module whose learning gate is
+    ~0 keeps its error) and then along each module's own ``e_k g^T``. A strategy state
+    ``z`` that only accumulates (its rate does not depend on it and is not zero), and
+    variances that (5.6) drives to zero, have no equilibrium at rest and raise one line
+    unless frozen (:func:`at_rest_problem`, :func:`at_rest_spectrum`'s ``freeze``).
+
     Parameters
     ----------
     problem : AtRestProblem
@@ -331,7 +342,8 @@ def at_rest_equilibrium(problem: AtRestProblem, X0=None, lam0=None, tol=1e-12,
     X0 : array-like, optional
         Initial state (default: the controller's weights, arm at rest at home).
     lam0 : array-like, optional
-        Initial responsibilities replacing those in ``X0``.
+        Initial responsibilities replacing those in ``X0`` (inside the simplex when
+        lambda is solved for).
     tol : float
         Newton tolerance on the solved equations.
     residual_tol : float
