@@ -140,6 +140,10 @@ def test_learning_on_map_is_flagged_when_not_smooth(trained):
     fd = r["differences"]
     assert r["reliable"] == (r["converged"] and fd["smooth"] and fd["error"] <= 0.1 * max(
         abs(r["multiplier"]), 1e-2) and r["contraction_agrees"] is not False)
+    # Here the steps 1e-2, 1e-3, 1e-4 disagree by more than 10 % (0.23 / 0.20 / 0.23 on
+    # this machine): the map is not smooth there and the multiplier is not reliable.
+    assert r["converged"] and not fd["smooth"] and not r["reliable"]
+    assert fd["spread"] > 0.1 * max(abs(v) for v in fd["values"])
 
 
 def test_training_end_state_is_the_fixed_point_with_learning_on(trained):
