@@ -68,6 +68,7 @@ nav:
   - Home: index.md
   - Results:
       - Running the reproduction: results/reproduction.md
+      - Multipliers and at-rest spectra: results/multipliers.md
       - Bifurcations: results/bifurcations.md
       - Motor-adaptation paradigms: results/paradigms.md
       - Sweeps: results/sweeps.md
