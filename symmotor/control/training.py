@@ -229,9 +229,9 @@ def _train_block(ctrl, block, path, fp, progress, budget, on_set=None, monitor=N
                              "order": chosen.tolist()}
         hist["sets_done"] = k + 1
         hist["complete"] = hist["sets_done"] == block.n_sets
-        if acc > WARN_LIMITS["hand_acc"]:
+        if block.learn and acc > WARN_LIMITS["hand_acc"]:
             _warn(hist, block, k, "hand_acc", acc, f"hand acceleration {acc:.3g} m/s^2")
-        if hist["complete"]:
+        if block.learn and hist["complete"]:
             _warn_at_end(ctrl, hist, block, k)
         if path is not None:
             ctrl.state.save(path, history=hist, block=block.describe(), fingerprint=fp,
@@ -281,9 +281,9 @@ def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after
     Warns
     -----
     TrainingWarning
-        Once per block and kind, when a set's largest hand acceleration, a module's
-        variance at the end of the block, or a net's fraction of inputs outside its
-        domain passes :data:`WARN_LIMITS` (recorded in the history too).
+        Once per learning block and kind, when a set's largest hand acceleration, a
+        module's variance at the end of the block, or a net's fraction of inputs outside
+        its domain passes :data:`WARN_LIMITS` (recorded in the history too).
 
     Notes
     -----
