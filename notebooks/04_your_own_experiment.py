@@ -54,7 +54,10 @@ ctrl = sm.task_controller([sm.empty_module(2, 2), sm.empty_module(2, 2)],
                           sig2=[1.0, 10.0], strategy=Inert(inertia=0.3), plant=plant)
 protocol = (sm.Block("null", reaches=24, targets=three)
             + sm.Block("curl", reaches=24, targets=three, field=context, seed=1))
-history = sm.train(ctrl, protocol)
+steps = sm.tune_step_sizes(ctrl, protocol)   # the largest alpha_id that learns here
+print("step sizes: alpha_id", steps.params.alpha_id, "alpha_fd", steps.params.alpha_fd)
+ctrl = ctrl.replace(params=steps.params)
+history = sm.train(ctrl, protocol, monitor=sm.ReachMonitor())
 print("validation RMS [mm]:", sm.validate(ctrl, field=context, targets=three)["rms_mm"])
 spectrum = sm.at_rest_spectrum(ctrl, field=context)
 print(spectrum.summary())

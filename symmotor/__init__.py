@@ -42,7 +42,7 @@ from symmotor.model.plant import Plant
 from symmotor.model.simulate import openloop_reaches, rms_error
 from symmotor.networks.rbf import Grid, RBFNet
 from symmotor.recipes import (ALPHA, controller_ik, empty_module, sizes, task_controller,
-                              thesis_task)
+                              thesis_task, tune_step_sizes)
 
 __all__ = ["AtRestAnalysis", "at_rest_spectrum", "continue_equilibria",
            "continue_fixed_points", "continue_special_point", "CycleMap", "cycle_spectrum",
@@ -55,5 +55,5 @@ __all__ = ["AtRestAnalysis", "at_rest_spectrum", "continue_equilibria",
            "channel_field", "curl_field", "viscous_field", "ArmParams", "MoveParams",
            "TargetParams", "Plant", "openloop_reaches", "rms_error", "Grid", "RBFNet",
            "ALPHA", "controller_ik", "empty_module", "sizes", "task_controller",
-           "thesis_task"]
+           "thesis_task", "tune_step_sizes"]
 __version__ = "0.2.0"

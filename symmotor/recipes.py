@@ -45,7 +45,8 @@ from symmotor.networks.rbf import RBFNet
 
 __all__ = ["Sizes", "sizes", "AlphaReadings", "ALPHA", "CONTROLLER_WORKSPACE",
            "THESIS_TASKS", "empty_module", "controller_kinematics", "controller_ik",
-           "task_controller", "thesis_task", "single_module_task", "home_loop_limit"]
+           "task_controller", "thesis_task", "single_module_task", "home_loop_limit",
+           "TunedSteps", "tune_step_sizes"]
 
 
 @dataclass(frozen=True)
@@ -192,3 +193,96 @@ def home_loop_limit(b_c=0.0, id_nodes=3):
     g = np.asarray(empty_module(2, id_nodes).id.activation_function(np.r_[home, 0, 0, home]))
     return feedback_error_step_limit(float(g.ravel() @ g.ravel()),
                                      posture_q=Arm().ik(home), field={"b_c": b_c})
+
+
+@dataclass(frozen=True)
+class TunedSteps:
+    """What :func:`tune_step_sizes` chose, and why.
+
+    Attributes
+    ----------
+    params : ControllerParams
+        The controller's constants with the chosen ``alpha_id`` and ``alpha_fd``.
+    trials : list of dict
+        Per ``alpha_id`` tried, largest first: ``alpha_id``, ``learns`` and per learning
+        block ``first_mm`` / ``last_mm`` (mean RMS error of its first and last quarter of
+        reaches) and ``warnings`` (the kinds of :class:`TrainingWarning` it raised).
+    """
+
+    params: ControllerParams
+    trials: list
+
+
+def tune_step_sizes(ctrl, protocol, margin=0.5, halvings=5):
+    """Step sizes that make ``ctrl`` learn ``protocol``: the largest ``alpha_id`` at
+    which a trial run learns.
+
+    The start is :func:`symmotor.analysis.armlinear.propose_step_sizes` over the reaches'
+    end points and every block's field (the feedback-error loop limit at rest, times
+    ``margin``, and its forward step); ``alpha_id`` is then halved until a trial run on a
+    copy of ``ctrl`` learns: in every learning block the mean error of the last quarter
+    of its reaches is below that of the first quarter, and no
+    :class:`~symmotor.control.training.TrainingWarning` is raised. The limit at rest does
+    not see an instability of the learned loop along the reaches (through the inverse
+    nets' hand-velocity input, :func:`symmotor.analysis.reach.reach_stability`); the trial
+    runs do. ``ctrl`` is left unchanged.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        The controller to be trained (its present state is the trials' start).
+    protocol : Protocol or Block
+        The schedule the step sizes are for.
+    margin : float
+        Fraction of the loop limit to start from, in (0, 1].
+    halvings : int
+        At most this many halvings after the start.
+
+    Returns
+    -------
+    TunedSteps
+
+    Raises
+    ------
+    ValueError
+        When no ``alpha_id`` down to ``start / 2**halvings`` learns (the trials name the
+        errors).
+    """
+    import warnings
+
+    from symmotor.analysis.armlinear import propose_step_sizes
+    from symmotor.control.protocol import Protocol
+    from symmotor.control.training import TrainingWarning
+    blocks = (protocol,) if isinstance(protocol, Block) else \
+        Protocol(getattr(protocol, "blocks", protocol)).blocks
+    points = np.unique(np.vstack([np.vstack([*b.pairs()[0], *b.pairs()[1]])
+                                  for b in blocks]), axis=0)
+    proposals = [propose_step_sizes(ctrl, points, field=b.field, margin=margin)
+                 for b in blocks]
+    alpha_id = min(p.alpha_id for p in proposals)
+    alpha_fd = min(p.alpha_fd for p in proposals)
+    trials = []
+    for _ in range(int(halvings) + 1):
+        params = replace(ctrl.params, alpha_id=alpha_id, alpha_fd=alpha_fd)
+        trial = ctrl.replace(params=params)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TrainingWarning)   # recorded in the history
+            hist = train(trial, blocks)
+        kinds = sorted({w["kind"] for h in hist for w in h.get("warnings", [])})
+        row = {"alpha_id": alpha_id, "warnings": kinds, "blocks": []}
+        learns = not kinds
+        for b, h in zip(blocks, hist):
+            if not b.learn:
+                continue
+            rms = np.asarray(h["trials"]["rms_mm"], float)
+            q = max(len(rms) // 4, 1)
+            first, last = float(rms[:q].mean()), float(rms[-q:].mean())
+            row["blocks"].append({"block": b.name, "first_mm": first, "last_mm": last})
+            learns = learns and last < first
+        row["learns"] = bool(learns)
+        trials.append(row)
+        if learns:
+            return TunedSteps(params, trials)
+        alpha_id /= 2
+    raise ValueError(f"tune_step_sizes: no alpha_id down to {2 * alpha_id:.3g} learns "
+                     f"this protocol: {trials}")
