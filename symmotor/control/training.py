@@ -61,8 +61,8 @@ from symmotor.kernel.build import kernel_mode
 from symmotor.util.events import event
 from symmotor.util.io import file_lock
 
-__all__ = ["train", "validate", "checkpoint_fingerprint", "perpendicular_error", "TrainingWarning",
-           "WARN_LIMITS"]
+__all__ = ["train", "validate", "checkpoint_fingerprint", "perpendicular_error",
+           "TrainingWarning", "WARN_LIMITS"]
 
 #: Limits past which :func:`train` warns (once per block and kind): the largest hand
 #: acceleration of a set [m/s^2] (a 10 cm minimum-jerk reach of 1 s peaks at 0.6, the
@@ -167,8 +167,8 @@ def _warn(hist, block, k, kind, value, what):
     seen.append({"block": block.name, "set": k, "kind": kind, "value": float(value),
                  "limit": limit})
     warnings.warn(f"block {block.name!r}, set {k}: {what} > {limit:g} "
-                  f"(symmotor.control.training.WARN_LIMITS[{kind!r}]); for another plant or "
-                  f"other targets, symmotor.analysis.step_sizes proposes step sizes",
+                  f"(symmotor.control.training.WARN_LIMITS[{kind!r}]); "
+                  f"symmotor.tune_step_sizes(ctrl, protocol) finds step sizes that learn",
                   TrainingWarning, stacklevel=4)
 
 
@@ -263,7 +263,7 @@ def train(ctrl: Controller, protocol, checkpoint=None, progress=None, stop_after
         checkpointed); it must leave ``ctrl`` as it found it (:func:`validate` does).
         Not called for sets loaded from a checkpoint.
     monitor : callable, optional
-        ``monitor(ctrl, start, goal, field, set_index)`` after every learning reach; a
+        ``monitor(ctrl, start, goal, field, set_index)`` after every reach; a
         dict it returns is a flag: recorded in the block's ``flags`` with ``block``,
         ``set`` and ``target`` (0-based, as in ``trials``) and printed on stderr (its
         ``message``). :class:`symmotor.analysis.reach.ReachMonitor` flags a reach whose
