@@ -3,9 +3,10 @@ continuous system (chapter 8), protocols, training and validation, adaptation pa
 
 The names here are those an experiment calls; the helpers stay in their modules
 (:mod:`symmotor.control.gating`, :mod:`symmotor.control.paradigms`, ...). Importing the
-package registers the strategies of :mod:`symmotor.control.gating_variants`.
+package registers the strategies of :mod:`symmotor.control.gating_variants` and
+:mod:`symmotor.control.contextual`.
 """
-from symmotor.control import gating_variants  # noqa: F401  (registers the variants)
+from symmotor.control import contextual, gating_variants  # noqa: F401  (register strategies)
 from symmotor.control.controller import Controller, ControllerParams, Module
 from symmotor.control.coupled import StateLayout, coupled_function
 from symmotor.control.gating import (DEFAULT_STRATEGY, STRATEGIES, Bayes, Consolidating, Cued,

@@ -27,7 +27,7 @@ KEYS = ("phase", "kind", "b_c", "goal", "max_perp_mm", "early_perp_mm", "adaptat
         "probe_index", "lam")
 
 COLORS = {"fixed": "C0", "softmax": "C1", "bayes": "C2", "consolidating": "C3",
-          "pooled": "C5", "cued": "C4"}
+          "pooled": "C5", "cued": "C4", "contextual": "C6"}
 PHASE_COLORS = {"A": "C3", "adapt": "C3", "readapt": "C3", "retest": "C3", "pair": "C3",
                 "naive": "C3", "B": "C0", "clamp": "0.6", "after": "0.6"}
 
