@@ -159,7 +159,7 @@ def test_ad_distal_gradient_equals_the_explicit_chain_rule():
     m = empty_module(3, 2)
     W = 0.3 * rng.standard_normal((2, m.id.grid.n_nodes))
     V = 0.5 * rng.standard_normal((2, m.fd.grid.n_nodes))
-    for p in bench._samples(3, rng).T:
+    for p in bench.gradient._samples(3, rng).T:
         E, g_ad = f_grad(p, W, V)
         E2, g_naive = f_naive(p, W, V)
         hand = _explicit_chain_rule(m, p, W, V)
