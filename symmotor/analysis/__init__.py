@@ -1,25 +1,56 @@
 """Stability analysis: equilibria, spectra, Lyapunov certificates, cycle maps,
 continuation and bifurcations, the stability of a reach, outcomes of two-context runs, the
-two-state model."""
-from symmotor.analysis import stability as _stability
-from symmotor.analysis import armlinear as _armlinear
-from symmotor.analysis import atrest as _atrest
-from symmotor.analysis import cyclemap as _cyclemap
-from symmotor.analysis import continuation as _continuation
-from symmotor.analysis import simplified as _simplified
-from symmotor.analysis import diagnostics as _diagnostics
-from symmotor.analysis import retention as _retention
-from symmotor.analysis import twostate as _twostate
-from symmotor.analysis import reach as _reach
-from symmotor.analysis.stability import *  # noqa: F401,F403
-from symmotor.analysis.armlinear import *  # noqa: F401,F403
-from symmotor.analysis.atrest import *  # noqa: F401,F403
-from symmotor.analysis.cyclemap import *  # noqa: F401,F403
-from symmotor.analysis.continuation import *  # noqa: F401,F403
-from symmotor.analysis.simplified import *  # noqa: F401,F403
-from symmotor.analysis.diagnostics import *  # noqa: F401,F403
-from symmotor.analysis.retention import *  # noqa: F401,F403
-from symmotor.analysis.twostate import *  # noqa: F401,F403
-from symmotor.analysis.reach import *  # noqa: F401,F403
+two-state model.
 
-__all__ = [*_stability.__all__, *_armlinear.__all__, *_atrest.__all__, *_cyclemap.__all__, *_continuation.__all__, *_simplified.__all__, *_diagnostics.__all__, *_retention.__all__, *_twostate.__all__, *_reach.__all__]
+The names imported here are the entry points of the analyses. Result types (e.g.
+:class:`~symmotor.analysis.stability.spectrum.EigenReport`), constants and names that
+only mean something beside their module (``twostate.fit``, ``retention.trace``,
+``simplified.rhs``) are used from their modules: ``from symmotor.analysis import
+twostate``.
+"""
+from symmotor.analysis.stability import (EquilibriumError, arnoldi, classify_eigenvalues,
+                                         eigen_report, eigenvector_shares, find_equilibrium,
+                                         floquet_multipliers, jacobian, jvp,
+                                         lyapunov_verdict, period_flow, quadratic_lyapunov)
+from symmotor.analysis.armlinear import (arm_linearisation, arm_poles_over_workspace,
+                                         critical_curl_gain, feedback_error_step_limit,
+                                         propose_step_sizes)
+from symmotor.analysis.atrest import (arm_block_spectrum, at_rest_equilibrium,
+                                      at_rest_problem, at_rest_spectrum,
+                                      boundary_layer_spectrum, continuous_form,
+                                      dense_spectrum, low_rank_spectrum, neutral_count)
+from symmotor.analysis.cyclemap import (CycleMap, GatingTangent, cycle_spectrum,
+                                        iterate_cycles, lambda_cycle_map,
+                                        lambda_cycle_multiplier, lambda_fixed_point,
+                                        periodic_cycle)
+from symmotor.analysis.continuation import (continue_equilibria, continue_fixed_points,
+                                            continue_special_point, numeric_function)
+from symmotor.analysis.simplified import (SimplifiedParams, SimplifiedSystem,
+                                          equilibrium_responsibility, thesis_eigenvalues)
+from symmotor.analysis.diagnostics import forward_jacobian_check
+from symmotor.analysis.retention import classify_outcome
+from symmotor.analysis.reach import ReachMonitor, reach_stability
+
+__all__ = [
+    # stability
+    "jacobian", "jvp", "find_equilibrium", "EquilibriumError", "classify_eigenvalues",
+    "eigenvector_shares", "arnoldi", "eigen_report", "lyapunov_verdict",
+    "quadratic_lyapunov", "period_flow", "floquet_multipliers",
+    # armlinear
+    "arm_linearisation", "arm_poles_over_workspace", "critical_curl_gain",
+    "feedback_error_step_limit", "propose_step_sizes",
+    # atrest
+    "at_rest_spectrum", "continuous_form", "at_rest_problem", "at_rest_equilibrium",
+    "neutral_count", "low_rank_spectrum", "dense_spectrum", "boundary_layer_spectrum",
+    "arm_block_spectrum",
+    # cyclemap
+    "CycleMap", "iterate_cycles", "cycle_spectrum", "periodic_cycle", "lambda_cycle_map",
+    "lambda_fixed_point", "GatingTangent", "lambda_cycle_multiplier",
+    # continuation
+    "continue_equilibria", "continue_fixed_points", "continue_special_point",
+    "numeric_function",
+    # simplified, diagnostics, retention, reach
+    "SimplifiedParams", "SimplifiedSystem", "thesis_eigenvalues",
+    "equilibrium_responsibility", "forward_jacobian_check", "classify_outcome",
+    "reach_stability", "ReachMonitor",
+]
