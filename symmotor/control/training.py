@@ -168,7 +168,7 @@ def _warn(hist, block, k, kind, value, what):
                  "limit": limit})
     warnings.warn(f"block {block.name!r}, set {k}: {what} > {limit:g} "
                   f"(symmotor.control.training.WARN_LIMITS[{kind!r}]); for another plant or "
-                  f"other targets, symmotor.analysis.step_sizes proposes step sizes",
+                  f"other targets, symmotor.analysis.propose_step_sizes proposes step sizes",
                   TrainingWarning, stacklevel=4)
 
 
