@@ -15,6 +15,10 @@ class EquilibriumError(RuntimeError):
     """Newton's method did not find an equilibrium to the requested tolerance."""
 
 
+# Tracebacks, doctests and pickles name the error by its public path.
+EquilibriumError.__module__ = "symmotor.analysis.stability"
+
+
 def find_equilibrium(F, guess, *args, free=None, equations=None, out=0, tol=1e-12,
                      residual_tol=1e-8, max_iter=50, linear_solver="csparse"):
     """An equilibrium ``F(x, *args) = 0`` (C.1) by Newton's method (``casadi.rootfinder``).
