@@ -149,7 +149,7 @@ class ForwardDynamicsParams:
         Return the weights with the lowest validation error seen, not the last ones
         (on-line training wanders).
     substeps : int
-        RK4 substeps per 5 ms interval (5, i.e. 1 ms, as :mod:`symmotor.simulate`).
+        RK4 substeps per 5 ms interval (5, i.e. 1 ms, as :mod:`symmotor.model.simulate`).
     width : float
         Gaussian width ratio sigma^2/delta (1).
     plant : Plant

@@ -17,8 +17,8 @@ Online training, (3.5)-(3.6), is a step Function folded over the samples of a pa
 by one compiled loop (:class:`symmotor.kernel.fold.FoldKernel`), or without a compiler a
 ``mapaccum`` over fixed-size chunks of samples; the two give the same numbers, bit for
 bit, and only the final weights are returned. :meth:`RBFNet.train_pass` is the
-supervised case; the distal teacher (3.9) of :mod:`symmotor.kinematics` uses the same
-machinery.
+supervised case; the distal teacher (3.9) of :mod:`symmotor.networks.kinematics` uses the
+same machinery.
 
 Weights are a matrix ``W`` of shape (n_out, n_nodes); in flat state vectors they are
 ``vec(W)`` in column-major (CasADi) order. Node ``i`` enumerates the grid with the first

@@ -1,6 +1,6 @@
 """Section ``kinematics``: the forward and inverse kinematic nets of section 7.3 (Fig. 7-1,
 7-2), trained online as the thesis did, with the presentation-order, distal-outcome and
-initialisation readings of :mod:`symmotor.kinematics` run side by side."""
+initialisation readings of :mod:`symmotor.networks.kinematics` run side by side."""
 from __future__ import annotations
 
 import math
