@@ -27,25 +27,22 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
-from symmotor.control.gating import neg_log_likelihood
-from symmotor.recipes import single_module_task, thesis_task
-from symmotor.reproduce.report import Context
-from symmotor.reproduce.sections.gating import initial_z, strategy_for
-from symmotor.reproduce.sections.tasks import ik_model, two_module_controller
+from symmotor.control.gating import GatingParams, get_strategy, neg_log_likelihood
+from symmotor.recipes import controller_ik, task3_controller, thesis_task
 
 
-def evidence_rows(ctx, strategy, n_sets):
-    """Per-reach rows (dicts) of the first ``n_sets`` sets of task 3."""
-    c1, _ = single_module_task("task1", ik_model(ctx), ctx.seed,
-                               checkpoint=ctx.out / "checkpoints")
-    st = strategy_for(ctx, strategy)
-    ctrl = two_module_controller(ctx, [0.9, 0.1], False, st)
-    ctrl.z = initial_z(st, c1.z[0])
-    spec = thesis_task("task3", ctx.seed, False, cue=1.0)
+def evidence_rows(models, checkpoints, seed, strategy, n_sets):
+    """Per-reach rows (dicts) of the first ``n_sets`` sets of task 3 for ``seed`` and
+    ``strategy`` (a name or a Strategy), from the kinematic nets in ``models`` and task 1
+    in ``checkpoints``."""
+    ctrl = task3_controller(controller_ik(models, seed=seed), seed, strategy,
+                            checkpoint=checkpoints)
+    spec = thesis_task("task3", seed, False, cue=1.0)
     starts, goals = spec.pairs()
     rows = []
     for k, j in enumerate(spec.schedule()[:8 * n_sets]):
@@ -75,14 +72,18 @@ def main(argv=None):
     if not (seed_dir / "checkpoints").is_dir():
         ap.error(f"no trained models for seed {a.seed} in {seed_dir}")
     options = dict(kv.split("=", 1) for kv in a.set)
+    known = {f"gating.{f.name}" for f in fields(GatingParams)}
+    bad = sorted(set(options) - known)
+    if bad:
+        ap.error(f"unknown option(s) {bad}; --set takes {sorted(known)}")
+    strategy = get_strategy(a.strategy).with_params(
+        **{k[len("gating."):]: float(v) for k, v in options.items()})
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp)
-        (out / "models").symlink_to(seed_dir / "models")
-        (out / "checkpoints").mkdir()
+        # Task 1 is loaded from links to its checkpoint files: nothing is written beside them.
+        checkpoints = Path(tmp)
         for f in (seed_dir / "checkpoints").glob("task1-*.npz"):
-            (out / "checkpoints" / f.name).symlink_to(f)
-        rows = evidence_rows(Context(out=out, seed=a.seed, options=options), a.strategy,
-                             a.sets)
+            (checkpoints / f.name).symlink_to(f)
+        rows = evidence_rows(seed_dir / "models", checkpoints, a.seed, strategy, a.sets)
     print(f"seed {a.seed}, {a.strategy} {options or ''}\n")
     print("| reach | target | lambda_1 start -> end | sq module 1 / 2 | e module 1 / 2 | "
           "sigma^2 module 1 / 2 |\n|---|---|---|---|---|---|")

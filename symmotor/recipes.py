@@ -28,13 +28,14 @@ Sizes(fd_nodes=4, id_nodes=3)
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from symmotor.control.controller import Controller, ControllerParams, Module
-from symmotor.control.gating import DEFAULT_STRATEGY
+from symmotor.control.gating import DEFAULT_STRATEGY, get_strategy
 from symmotor.control.protocol import Block
 from symmotor.control.training import train
 from symmotor.model.arm import Arm
@@ -45,7 +46,8 @@ from symmotor.networks.rbf import RBFNet
 
 __all__ = ["Sizes", "sizes", "AlphaReadings", "ALPHA", "CONTROLLER_WORKSPACE",
            "THESIS_TASKS", "empty_module", "controller_kinematics", "controller_ik",
-           "task_controller", "thesis_task", "single_module_task", "home_loop_limit"]
+           "task_controller", "thesis_task", "single_module_task", "two_module_task",
+           "task3_controller", "home_loop_limit"]
 
 
 @dataclass(frozen=True)
@@ -181,6 +183,113 @@ def single_module_task(name, ik, seed=0, quick=False, checkpoint=None, progress=
     hist = train(ctrl, thesis_task(name, seed, quick), checkpoint=checkpoint,
                  progress=progress)
     return ctrl, hist
+
+
+def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
+                    strategy="softmax", checkpoint=None, progress=None):
+    """The start of tasks 3 and 4 (section 7.5.2): module 1 from task 1 and module 2 from
+    task 2 (or empty, sigma^2 = 10), responsibilities ``lam0``.
+
+    Tasks 1 and 2 are trained by :func:`single_module_task` (or loaded from their finished
+    checkpoints in ``checkpoint``), each with its own copy of ``ik``. The gating is the
+    thesis's soft-max unless ``strategy`` says otherwise: the thesis ran tasks 3 and 4 with
+    it, so it is named here rather than taken from
+    :data:`~symmotor.control.gating.DEFAULT_STRATEGY`. The strategy's state starts from
+    the competent use the trained modules recorded
+    (:meth:`~symmotor.control.gating.Strategy.initial_state`).
+
+    Parameters
+    ----------
+    ik : RBFNet
+        The inverse kinematic net (:func:`controller_ik`).
+    lam0 : sequence of float
+        The two initial responsibilities.
+    seed : int
+        The run's seed (each task adds its offset, :data:`THESIS_TASKS`).
+    quick : bool
+        Quick sizes and blocks (:func:`sizes`, :func:`thesis_task`).
+    second_from_task2 : bool
+        Module 2 from task 2 (task 4) instead of an empty one (task 3).
+    strategy : str or Strategy
+        The gating strategy (a name or an instance, e.g. with changed constants).
+    checkpoint : path, optional
+        The checkpoint folder of tasks 1 and 2.
+    progress : callable, optional
+        Progress callback of :func:`~symmotor.control.training.train`.
+
+    Returns
+    -------
+    Controller
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:  # doctest: +SKIP
+    ...     ctrl = two_module_task(controller_ik(tmp, quick=True), [0.9, 0.1], quick=True,
+    ...                            strategy="consolidating", checkpoint=tmp)
+    >>> ctrl.lam.tolist(), ctrl.sig2[1], ctrl.z[1]  # doctest: +SKIP
+    ([0.9, 0.1], 10.0, 0.0)
+    """
+    c1 = single_module_task("task1", copy.deepcopy(ik), seed, quick, checkpoint=checkpoint,
+                            progress=progress)[0]
+    use = [float(c1.z[0])]
+    if second_from_task2:
+        c2 = single_module_task("task2", copy.deepcopy(ik), seed, quick,
+                                checkpoint=checkpoint, progress=progress)[0]
+        m2, s2 = copy.deepcopy(c2.modules[0]), float(c2.sig2[0])
+        use.append(float(c2.z[0]))
+    else:
+        m2, s2 = empty_module(*sizes(quick)), 10.0
+    strategy = get_strategy(strategy)
+    ctrl = task_controller([copy.deepcopy(c1.modules[0]), m2], ik, lam0,
+                           [float(c1.sig2[0]), s2], strategy)
+    ctrl.z = strategy.initial_state(2, use=use)
+    return ctrl
+
+
+def task3_controller(ik, seed=0, strategy="softmax", quick=False, checkpoint=None,
+                     progress=None):
+    """Task 3's start (section 7.5.2): the task-1 module and an empty module of variance
+    10, lambda(0) = [.9, .1], gated by ``strategy`` (:func:`two_module_task`).
+
+    Train it on ``thesis_task("task3", seed, quick, cue=1.0)`` (the cue marks the curl
+    field for the cued strategy).
+
+    Parameters
+    ----------
+    ik : RBFNet
+        The inverse kinematic net (:func:`controller_ik`).
+    seed : int
+        The run's seed.
+    strategy : str or Strategy
+        The gating strategy (default the thesis's soft-max).
+    quick : bool
+        Quick sizes and blocks.
+    checkpoint : path, optional
+        The checkpoint folder of task 1 (trained there once, then loaded).
+    progress : callable, optional
+        Progress callback of :func:`~symmotor.control.training.train`.
+
+    Returns
+    -------
+    Controller
+
+    Examples
+    --------
+    A consolidating pair credits module 1 with its task-1 use and the new module with none
+    (a quick task 1 trains in about a minute, once):
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:  # doctest: +SKIP
+    ...     ik = controller_ik(tmp, quick=True)
+    ...     ctrl = task3_controller(ik, strategy="consolidating", quick=True,
+    ...                             checkpoint=tmp)
+    ...     hist = train(ctrl, thesis_task("task3", quick=True, cue=1.0))
+    >>> ctrl.z[0] > 0, ctrl.lam.shape  # doctest: +SKIP
+    (True, (2,))
+    """
+    return two_module_task(ik, [0.9, 0.1], seed, quick, False, strategy, checkpoint,
+                           progress)
 
 
 def home_loop_limit(b_c=0.0, id_nodes=3):

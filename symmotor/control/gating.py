@@ -177,8 +177,9 @@ class Strategy:
     -----
     A subclass must implement :meth:`rates`. It may override
 
-    ``n_state(n)``, ``initial_state(n)``
-        size and initial value of ``z`` (default: no state);
+    ``n_state(n)``, ``initial_state(n, use=None)``
+        size and initial value of ``z``, given the competent use the first modules
+        recorded before (default: no state);
     ``step(lam, sig2, sq_err, z, cue, dt)``
         the 5 ms update (default: the Euler step of :meth:`rates`; override when lambda
         must stay on the simplex for any error; its first-order expansion in ``dt`` must
@@ -234,8 +235,28 @@ class Strategy:
         """Size of the strategy's own state for ``n`` modules."""
         return 0
 
-    def initial_state(self, n):
-        """Initial value of the strategy's own state."""
+    def initial_state(self, n, use=None):
+        """Initial value of the strategy's own state for ``n`` modules.
+
+        Parameters
+        ----------
+        n : int
+            Number of modules.
+        use : sequence of float, optional
+            Competent use each of the first ``len(use)`` modules recorded before (the
+            state ``z`` of a :class:`Fixed` controller they were trained in, in seconds);
+            the others are new. Strategies that do not act on it ignore it.
+
+        Returns
+        -------
+        ndarray
+            ``n_state(n)`` values; zeros by default.
+
+        Examples
+        --------
+        >>> Softmax().initial_state(2, use=[450.0])
+        array([], dtype=float64)
+        """
         return np.zeros(self.n_state(n))
 
     def rates(self, lam, sig2, sq_err, z, cue):
@@ -408,6 +429,33 @@ class Consolidating(Bayes):
     def n_state(self, n):
         """One usage integral per module."""
         return n
+
+    def initial_state(self, n, use=None):
+        """The usage integrals at the start: the competent use ``use`` recorded by the
+        first modules (trained before, e.g. in task 1), zero for the new ones.
+
+        Raises
+        ------
+        ValueError
+            For more than ``n`` values in ``use``, or a negative or non-finite one.
+
+        Examples
+        --------
+        >>> Consolidating().initial_state(2, use=[450.0])
+        array([450.,   0.])
+        >>> Consolidating().initial_state(2)
+        array([0., 0.])
+        """
+        z = np.zeros(self.n_state(n))
+        if use is None:
+            return z
+        use = np.asarray(use, dtype=float).ravel()
+        if use.size > n:
+            raise ValueError(f"use has {use.size} values for {n} modules; at most {n}")
+        if not np.all(np.isfinite(use)) or np.any(use < 0):
+            raise ValueError(f"use must be finite and >= 0, got {use.tolist()}")
+        z[:use.size] = use
+        return z
 
     def competence(self, sq_err, sig2):
         """Present competence ``c_i`` in [0, 1] (:func:`competence`)."""

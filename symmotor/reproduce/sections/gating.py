@@ -13,10 +13,10 @@ from symmotor.analysis.retention import classify_outcome
 from symmotor.control import gating
 from symmotor.control.protocol import Block, Protocol
 from symmotor.control.training import train, validate
-from symmotor.recipes import thesis_task
+from symmotor.recipes import task3_controller, thesis_task
 from symmotor.reproduce.report import section
 from symmotor.reproduce.sections.tasks import (THESIS, _lambda_fig, _single, checkpoints,
-                                               two_module_controller)
+                                               ik_model)
 from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
 
@@ -28,15 +28,6 @@ NEUTRAL_TOL = 1e-2
 #: one ``alternating`` and the learning-on cycle maps run beside the thesis's soft-max: of
 #: these it retains both contexts on the most seeds (README, Retention across seeds).
 TASK3_STRATEGIES = ("pooled", "consolidating", "bayes", "cued", "softmax")
-
-
-def initial_z(strategy, task1_use):
-    """Consolidation (and its variants) starts from module 1's competent use recorded in
-    task 1."""
-    z = strategy.initial_state(2)
-    if isinstance(strategy, gating.Consolidating):
-        z = np.array([float(task1_use), 0.0])
-    return z
 
 
 def strategy_for(ctx, name):
@@ -59,10 +50,8 @@ CONTEXTS = (("context1", 0.0, 0.0), ("context2", 40.0, 1.0))
 def train_task3(ctx, name, traced=False):
     """Task 3 with strategy ``name``; with ``traced`` every set is run (no checkpoint) and
     recorded by :func:`symmotor.analysis.retention.trace` (returned as the fifth item)."""
-    strategy = strategy_for(ctx, name)
-    c1 = _single(ctx, "task1")[0]
-    ctrl = two_module_controller(ctx, [0.9, 0.1], False, strategy)
-    ctrl.z = initial_z(strategy, c1.z[0])
+    ctrl = task3_controller(ik_model(ctx), ctx.seed, strategy_for(ctx, name), ctx.quick,
+                            checkpoint=checkpoints(ctx), progress=ctx.progress)
     spec = thesis_task("task3", ctx.seed, ctx.quick, name=f"task3_{name}", cue=1.0)
     t0 = time.time()
     rows = None

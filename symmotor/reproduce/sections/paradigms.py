@@ -14,7 +14,7 @@ from symmotor.control import paradigms as pd
 from symmotor.control.protocol import Block, Protocol
 from symmotor.recipes import task_controller
 from symmotor.reproduce.report import section
-from symmotor.reproduce.sections.gating import initial_z, strategy_for
+from symmotor.reproduce.sections.gating import strategy_for
 from symmotor.reproduce.sections.tasks import _single, ik_model
 from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
@@ -56,7 +56,7 @@ def _factory(ctx, name, c1):
     else:
         ctrl = task_controller([copy.deepcopy(c1.modules[0]), copy.deepcopy(c1.modules[0])],
                                ik, [0.9, 0.1], [s1, 10.0], strategy, plant=plant)
-        ctrl.z = initial_z(strategy, c1.z[0])
+        ctrl.z = strategy.initial_state(2, use=c1.z)
     start = ctrl.state
 
     def make():

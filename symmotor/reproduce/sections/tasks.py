@@ -1,7 +1,6 @@
 """Sections ``inverse_dynamics`` (7.4.2) and ``task1`` ... ``task4`` (7.5, chapter 8)."""
 from __future__ import annotations
 
-import copy
 import time
 from types import SimpleNamespace
 
@@ -10,7 +9,8 @@ import numpy as np
 from symmotor.control.controller import Controller, ControllerParams
 from symmotor.control.training import train, validate
 from symmotor.recipes import (ALPHA, controller_ik, empty_module, home_loop_limit, sizes,
-                              single_module_task, task_controller, thesis_task)
+                              single_module_task, task_controller, thesis_task,
+                              two_module_task)
 from symmotor.reproduce.report import section
 from symmotor.util.plotting import paths_figure, plt
 
@@ -196,18 +196,10 @@ def task2(ctx):
 
 
 def two_module_controller(ctx, lam0, second_from_task2, strategy="softmax"):
-    """Module 1 from task 1 and module 2 from task 2 (or empty, sigma^2 = 10), as tasks
-    3 and 4 start (section 7.5.2), gated by the thesis's soft-max unless ``strategy`` says
-    otherwise: the thesis ran tasks 3 and 4 with it, so it is named here rather than taken
-    from :data:`~symmotor.control.gating.DEFAULT_STRATEGY`."""
-    c1 = _single(ctx, "task1")[0]
-    if second_from_task2:
-        c2 = _single(ctx, "task2")[0]
-        m2, s2 = copy.deepcopy(c2.modules[0]), float(c2.sig2[0])
-    else:
-        m2, s2 = empty_module(*sizes(ctx.quick)), 10.0
-    return task_controller([copy.deepcopy(c1.modules[0]), m2], ik_model(ctx), lam0,
-                           [float(c1.sig2[0]), s2], strategy)
+    """This run's start of tasks 3 and 4 (:func:`symmotor.recipes.two_module_task`): tasks
+    1 and 2 from the run's checkpoints, its learned inverse kinematic net."""
+    return two_module_task(ik_model(ctx), lam0, ctx.seed, ctx.quick, second_from_task2,
+                           strategy, checkpoint=checkpoints(ctx), progress=ctx.progress)
 
 
 def _two_module(ctx, name, lam0, second_from_task2):
