@@ -45,7 +45,8 @@ from symmotor.networks.kinematics import KinematicParams, load_or_train
 from symmotor.networks.rbf import RBFNet
 
 __all__ = ["Sizes", "sizes", "AlphaReadings", "ALPHA", "CONTROLLER_WORKSPACE",
-           "THESIS_TASKS", "empty_module", "controller_kinematics", "controller_ik",
+           "THESIS_TASKS", "empty_module", "random_modules", "random_pair",
+           "controller_kinematics", "controller_ik",
            "task_controller", "thesis_task", "single_module_task", "two_module_task",
            "task3_controller", "home_loop_limit"]
 
@@ -119,6 +120,100 @@ def empty_module(fd_nodes=4, id_nodes=3, name=""):
     ``fd_nodes`` centres per input (4 -> 4096 nodes), an inverse net on D_id (3 -> 729)."""
     return Module(RBFNet(fd_grid(fd_nodes), 2, name=f"fd{name}"),
                   RBFNet(id_grid(id_nodes), 2, name=f"id{name}"))
+
+
+def random_modules(n=2, fd_nodes=2, id_nodes=2, seed=0, fd_scale=0.05, id_scale=0.01,
+                   same=False):
+    """``n`` modules of :func:`empty_module` (named ``"0"``, ``"1"``, ...) with seeded
+    random weights, for examples and tests that need modules which predict differently.
+
+    The weights are drawn from ``numpy.random.default_rng(seed)`` module by module: the
+    forward net's ``fd_scale * N(0, 1)``, then the inverse net's ``id_scale * N(0, 1)``; a
+    scale of 0 leaves those weights at zero and draws nothing for them.
+
+    Parameters
+    ----------
+    n : int
+        Number of modules (>= 1).
+    fd_nodes, id_nodes : int
+        Centres per input of the forward and inverse nets (2: 64 nodes each).
+    seed : int
+        Seed of the generator.
+    fd_scale, id_scale : float
+        Standard deviations of the forward and inverse weights (>= 0).
+    same : bool
+        Every module with the first module's weights (the same command for every lambda,
+        the same errors).
+
+    Returns
+    -------
+    list of Module
+
+    Raises
+    ------
+    ValueError
+        For ``n`` < 1 or a negative or non-finite scale.
+
+    Examples
+    --------
+    >>> mods = random_modules(2, seed=0)
+    >>> [m.fd.name for m in mods], mods[0].fd.W.shape
+    (['fd0', 'fd1'], (2, 64))
+    >>> bool(np.all(mods[0].fd.W != mods[1].fd.W))
+    True
+    >>> twins = random_modules(2, id_scale=0.0, same=True)
+    >>> bool(np.all(twins[0].fd.W == twins[1].fd.W)), float(np.abs(twins[1].id.W).max())
+    (True, 0.0)
+    """
+    if int(n) != n or n < 1:
+        raise ValueError(f"random_modules: n must be an integer >= 1, got {n!r}")
+    for key, v in (("fd_scale", fd_scale), ("id_scale", id_scale)):
+        if not np.isfinite(v) or v < 0:
+            raise ValueError(f"random_modules: {key} must be finite and >= 0, got {v!r}")
+    rng = np.random.default_rng(seed)
+    mods = [empty_module(fd_nodes, id_nodes, name=str(i)) for i in range(int(n))]
+    for m in mods[:1] if same else mods:
+        if fd_scale:
+            m.fd.W = fd_scale * rng.standard_normal(m.fd.W.shape)
+        if id_scale:
+            m.id.W = id_scale * rng.standard_normal(m.id.W.shape)
+    for m in mods[1:] if same else ():
+        m.fd.W, m.id.W = mods[0].fd.W.copy(), mods[0].id.W.copy()
+    return mods
+
+
+def random_pair(strategy="softmax", lam=(0.5, 0.5), sig2=(0.3, 0.72), seed=0, fd_nodes=2,
+                id_nodes=2, fd_scale=0.05, id_scale=0.01, same=False, **kwargs):
+    """A controller of two :func:`random_modules` (seeded small random weights): the
+    smallest set-up on which every analysis of the two-module controller runs in seconds.
+
+    Parameters
+    ----------
+    strategy : str or Strategy
+        The gating strategy (the thesis's soft-max by default).
+    lam, sig2 : sequence of float
+        Initial responsibilities and filtered variances of the two modules (sigma^2 of
+        tasks 1 and 2 of the thesis by default).
+    seed, fd_nodes, id_nodes, fd_scale, id_scale, same
+        Those of :func:`random_modules`.
+    **kwargs
+        Passed to :class:`~symmotor.control.controller.Controller` (e.g. ``move``,
+        ``plant``, ``params``, ``ik``).
+
+    Returns
+    -------
+    Controller
+
+    Examples
+    --------
+    >>> ctrl = random_pair()
+    >>> ctrl.n, ctrl.lam.tolist(), ctrl.sig2.tolist(), ctrl.strategy.name
+    (2, [0.5, 0.5], [0.3, 0.72], 'softmax')
+    >>> float(random_pair(seed=1).modules[0].fd.W[0, 0]) != float(ctrl.modules[0].fd.W[0, 0])
+    True
+    """
+    mods = random_modules(2, fd_nodes, id_nodes, seed, fd_scale, id_scale, same)
+    return Controller(mods, lam=list(lam), sig2=list(sig2), strategy=strategy, **kwargs)
 
 
 def controller_kinematics(models_dir, seed=0, quick=False, progress=None):

@@ -3,7 +3,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from derivcheck import check_derivatives
+from tests.derivcheck import check_derivatives
 from symmotor.model import arm as arm_mod
 from symmotor.model.arm import Arm
 from symmotor.model.params import ArmParams

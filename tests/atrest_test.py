@@ -5,17 +5,11 @@ import pytest
 
 from symmotor.analysis import atrest
 from symmotor.analysis.stability import EquilibriumError
-from symmotor.control.controller import Controller
-from symmotor.recipes import empty_module
+from symmotor.recipes import random_pair
 
 
 def make(strategy="softmax", lam=(0.9, 0.1), sig2=(0.3, 0.72), seed=0):
-    rng = np.random.default_rng(seed)
-    mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    for m in mods:
-        m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
-        m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
-    return Controller(mods, lam=list(lam), sig2=list(sig2), strategy=strategy)
+    return random_pair(strategy, lam, sig2, seed)
 
 
 def on_simplex(lam):

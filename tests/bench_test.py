@@ -15,7 +15,7 @@ from symmotor.kernel import build, helpers, inplace
 from symmotor.model.fields import channel_field, curl_field
 from symmotor.model.plant import Plant
 from symmotor.recipes import empty_module
-from reference_controllers import CONFIGS, MOVE, START, assert_same_runs, make
+from tests.reference_controllers import CONFIGS, MOVE, START, assert_same_runs, make
 from symmotor.model.trajectory import targets
 
 jit = pytest.mark.skipif(not build.jit_available(), reason="needs a C compiler")

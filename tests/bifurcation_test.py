@@ -12,7 +12,7 @@ from symmotor.analysis import atrest
 from symmotor.analysis.continuation import continue_equilibria, continue_fixed_points
 from symmotor.control.controller import Controller
 from symmotor.model.arm import Arm
-from symmotor.recipes import empty_module, home_loop_limit, sizes
+from symmotor.recipes import empty_module, home_loop_limit, random_pair, sizes
 from symmotor.reproduce.sections import bifurcation as bf
 
 HOME = np.array([0.0, 0.35])
@@ -171,12 +171,7 @@ def test_responsibility_regimes_on_an_s_shaped_branch():
 def test_gating_cycle_ad_jacobian_matches_central_differences(strategy):
     # The AD Jacobian of map 2 (coordinates and the curl gain) against central
     # differences of the map itself; cued carries its predictor state z in y.
-    rng = np.random.default_rng(0)
-    mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    for m in mods:
-        m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
-        m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
-    ctrl = Controller(mods, lam=[0.7, 0.3], sig2=[0.3, 0.72], strategy=strategy)
+    ctrl = random_pair(strategy, lam=[0.7, 0.3])
     gc = bf.GatingCycle(ctrl)
     assert gc.active_z == (strategy == "cued")
     y = gc.pack([0.7, 0.3], ctrl.sig2, ctrl.z)

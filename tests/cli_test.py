@@ -12,7 +12,7 @@ from hypothesis import given, settings, strategies as st
 
 from symmotor.cli import parse_plan
 from symmotor.reproduce.report import PlanError, Section
-from fault_points import start_paused, symmotor
+from tests.fault_points import start_paused, symmotor
 
 from symmotor.model.simulate import openloop_reaches, rms_error
 from symmotor.model.trajectory import targets

@@ -5,7 +5,7 @@ import pytest
 from symmotor.control import gating
 from symmotor.control.controller import Controller, ControllerParams
 from symmotor.model.params import MoveParams
-from symmotor.recipes import empty_module
+from symmotor.recipes import random_modules
 from symmotor.model.trajectory import targets
 
 MOVE = MoveParams(duration=0.3, sim_time=0.3)
@@ -13,11 +13,7 @@ START = (0.0, 0.35)
 
 
 def make(strategy="softmax", n=2, lam=None, params=None, **kw):
-    mods = [empty_module(2, 2, name=str(i)) for i in range(n)]
-    rng = np.random.default_rng(1)
-    for m in mods:  # small non-zero weights so modules differ
-        m.fd.W = 0.5 * rng.standard_normal(m.fd.W.shape)
-        m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
+    mods = random_modules(n, seed=1, fd_scale=0.5)  # non-zero weights so modules differ
     lam = lam if lam is not None else [0.7, 0.3][:n] if n == 2 else [1.0]
     return Controller(mods, params=params or ControllerParams(), strategy=strategy,
                       move=MOVE, lam=lam, sig2=[0.3] * n, **kw)

@@ -22,7 +22,7 @@ from symmotor.model.params import MoveParams
 from symmotor.networks.kinematics import load_or_train, quick_params
 from symmotor.util.io import write_checked_npz
 from symmotor.recipes import empty_module
-from fault_points import events_of, start_paused, symmotor
+from tests.fault_points import events_of, start_paused, symmotor
 from symmotor.reproduce.compare import numeric_leaves
 
 SEED = int(os.environ.get("SYMMOTOR_FAULT_SEED", "20240612"))

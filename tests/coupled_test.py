@@ -2,23 +2,17 @@
 import numpy as np
 import pytest
 
-from derivcheck import check_derivatives
-from symmotor.control.controller import Controller
+from tests.derivcheck import check_derivatives
 from symmotor.control.coupled import StateLayout, coupled_function
 from symmotor.model.fields import channel_field, curl_field
 from symmotor.model.params import MoveParams
 from symmotor.model.plant import Plant
-from symmotor.recipes import empty_module
+from symmotor.recipes import random_pair
 
 
 def make(plant=None):
-    mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    rng = np.random.default_rng(0)
-    for m in mods:
-        m.fd.W = rng.standard_normal(m.fd.W.shape)
-        m.id.W = 0.02 * rng.standard_normal(m.id.W.shape)
-    return Controller(mods, move=MoveParams(duration=0.3, sim_time=0.3), lam=[0.6, 0.4],
-                      sig2=[0.3, 1.0], plant=plant)
+    return random_pair(lam=[0.6, 0.4], sig2=[0.3, 1.0], fd_scale=1.0, id_scale=0.02,
+                       move=MoveParams(duration=0.3, sim_time=0.3), plant=plant)
 
 
 def test_layout_blocks_tile_the_state():

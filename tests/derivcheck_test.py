@@ -3,7 +3,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from derivcheck import check_derivatives
+from tests.derivcheck import check_derivatives
 
 
 def test_passes_on_smooth_function():

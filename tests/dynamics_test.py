@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from derivcheck import check_derivatives
+from tests.derivcheck import check_derivatives
 from symmotor.networks import dynamics as dyn
 from symmotor.model.arm import Arm
 from symmotor.model.fields import channel_field, curl_field

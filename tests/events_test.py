@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from fault_points import start_paused
+from tests.fault_points import start_paused
 from symmotor.util import events
 
 SCRIPT = ("from symmotor.util.events import event, scope\n"

@@ -12,7 +12,7 @@ import sys
 import time
 
 import pytest
-from fault_points import events_of, start_paused, symmotor
+from tests.fault_points import events_of, start_paused, symmotor
 from symmotor.reproduce.compare import numeric_leaves
 
 SECTIONS = "openloop,ideal_responsibility"

@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from derivcheck import check_derivatives
+from tests.derivcheck import check_derivatives
 from symmotor.control.controller import Controller
 from symmotor.control.training import perpendicular_error
 from symmotor.model.arm import Arm

@@ -13,23 +13,17 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from derivcheck import check_derivatives
+from tests.derivcheck import check_derivatives
 from symmotor.analysis import atrest, cyclemap
-from symmotor.control.controller import Controller
 from symmotor.model.params import MoveParams
-from symmotor.recipes import empty_module
+from symmotor.recipes import random_pair
 from symmotor.kernel.build import jit_available
 
 HOME = np.array([0.0, 0.35])
 
 
 def make(fd_nodes=2, id_nodes=2, seed=0, move=None):
-    rng = np.random.default_rng(seed)
-    mods = [empty_module(fd_nodes, id_nodes, name=str(i)) for i in range(2)]
-    for m in mods:
-        m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
-        m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
-    return Controller(mods, lam=[0.5, 0.5], sig2=[0.3, 0.72], move=move)
+    return random_pair(seed=seed, fd_nodes=fd_nodes, id_nodes=id_nodes, move=move)
 
 
 @pytest.fixture(scope="module")
@@ -77,9 +71,9 @@ def test_low_rank_spectrum_equals_dense_and_analytic_neutral_count(at_rest):
     assert weights == pytest.approx(nc["total"], abs=lr.neutral_blocks["reduced"] + 1e-6)
 
 
-def test_boundary_layers_on_make_every_weight_row_vanish(at_rest):
+def test_boundary_layers_on_make_every_weight_row_vanish(at_rest, pair):
     pb, X, _ = at_rest
-    on = atrest.at_rest_problem(atrest.continuous_form(make(), boundary_layers=True))
+    on = atrest.at_rest_problem(atrest.continuous_form(pair, boundary_layers=True))
     res = atrest.boundary_layer_spectrum(on, X)
     assert res["weight_row_norm"] == 0.0
     assert res["counts"]["neutral"] >= res["n_weight_zeros"] == 4 * 128

@@ -19,7 +19,7 @@ from symmotor.kernel.build import FAST_FLAGS, REFERENCE_FLAGS, jit_available, ke
 from symmotor.kernel.helpers import tuned_helpers
 from symmotor.kernel.inplace import InplaceKernel, step_work
 from symmotor.kernel.rewrite import batched_exp
-from reference_controllers import CONFIGS, assert_same_runs, make
+from tests.reference_controllers import CONFIGS, assert_same_runs, make
 
 pytestmark = pytest.mark.skipif(not jit_available(), reason="no C compiler")
 
@@ -377,7 +377,7 @@ def test_identical_modules_stay_identical_in_the_fast_kernel():
     """The driver's loops are one function per kind, so two equal modules see the same
     arithmetic (with reassociation allowed, two inlined copies could round differently)."""
     import numpy as np
-    from reference_controllers import START, make
+    from tests.reference_controllers import START, make
     from symmotor.model.trajectory import targets
     ctrl = make(lam=(0.5, 0.5))
     for m in ctrl.modules[1:]:
@@ -394,7 +394,7 @@ def test_identical_modules_stay_identical_in_the_fast_kernel():
 @pytest.mark.parametrize("jit", ["kernel", "fast"])
 def test_run_moves_equals_one_run_move_per_state(jit):
     import numpy as np
-    from reference_controllers import START, make
+    from tests.reference_controllers import START, make
     from symmotor.model.trajectory import targets
     ctrl = make()
     init, goals = ctrl.state, targets()[:3]

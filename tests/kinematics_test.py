@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from derivcheck import check_derivatives
+from tests.derivcheck import check_derivatives
 from symmotor import Arm
 from symmotor.networks.kinematics import (KinematicParams, distal_step_function, fk_errors,
                                  ik_errors, init_ik, joint_step_function, load_models,

@@ -8,10 +8,9 @@ import pytest
 
 import symmotor as sm
 from symmotor.analysis import cyclemap
-from symmotor.control.controller import Controller
 from symmotor.control.gating import Bayes, Pooled, Softmax
 from symmotor.model.params import MoveParams
-from symmotor.recipes import empty_module
+from symmotor.recipes import random_pair
 
 SIX = sm.TargetParams(n=6, radius=0.12)
 SHORT = MoveParams(duration=0.15, sim_time=0.15)
@@ -21,21 +20,11 @@ GOALS = [[0.0, 0.45], [0.1, 0.35], [-0.08, 0.3]]
 def twins(strategy, sig2=(1.0, 1.0), seed=0):
     """Two modules with the same random weights (the same command for every lambda on
     the simplex, the same errors)."""
-    rng = np.random.default_rng(seed)
-    mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    mods[0].fd.W = 0.05 * rng.standard_normal(mods[0].fd.W.shape)
-    mods[0].id.W = 0.01 * rng.standard_normal(mods[0].id.W.shape)
-    mods[1].fd.W, mods[1].id.W = mods[0].fd.W.copy(), mods[0].id.W.copy()
-    return Controller(mods, lam=[0.5, 0.5], sig2=list(sig2), strategy=strategy, move=SHORT)
+    return random_pair(strategy, sig2=sig2, seed=seed, same=True, move=SHORT)
 
 
 def different(seed=1, strategy="softmax"):
-    rng = np.random.default_rng(seed)
-    mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    for m in mods:
-        m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
-        m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
-    return Controller(mods, lam=[0.7, 0.3], sig2=[0.3, 0.72], strategy=strategy, move=SHORT)
+    return random_pair(strategy, lam=[0.7, 0.3], seed=seed, move=SHORT)
 
 
 @pytest.mark.parametrize("lam1", [0.5, 0.8, 0.03])
@@ -94,10 +83,10 @@ def test_contraction_of_a_geometric_iteration():
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
+def trained(quick_ik):
     """The user's set-up: two small modules, quick kinematic nets, 300 reaches without
     field then 300 in a viscous field (b_v = 12 N s/m), six targets of 0.12 m."""
-    ik = sm.controller_ik(tmp_path_factory.mktemp("models"), quick=True)
+    ik = quick_ik
     out = {}
     for strategy in ("softmax", "pooled"):
         ctrl = sm.task_controller([sm.empty_module(2, 2), sm.empty_module(2, 2)], ik,

@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from derivcheck import check_derivatives
+from tests.derivcheck import check_derivatives
 from symmotor.networks.rbf import (CompiledPass, DomainStats, Grid, RBFNet, step_size,
                                    train_pass_with)
 from symmotor.kernel.build import jit_available

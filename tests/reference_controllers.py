@@ -5,7 +5,7 @@ import numpy as np
 from symmotor.control.controller import Controller, ControllerParams
 from symmotor.model.params import MoveParams
 from symmotor.model.trajectory import targets
-from symmotor.recipes import empty_module
+from symmotor.recipes import random_modules
 
 MOVE = MoveParams(duration=0.2, sim_time=0.2)
 START = (0.0, 0.35)
@@ -20,11 +20,7 @@ CONFIGS = [("softmax", ControllerParams()),
 
 def make(strategy="softmax", params=None, lam=(0.7, 0.3), ik=None, plant=None):
     """Two small modules with seeded non-zero weights."""
-    mods = [empty_module(2, 2, name=str(i)) for i in range(len(lam))]
-    rng = np.random.default_rng(3)
-    for m in mods:
-        m.fd.W = 0.5 * rng.standard_normal(m.fd.W.shape)
-        m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
+    mods = random_modules(len(lam), seed=3, fd_scale=0.5)
     return Controller(mods, ik=ik, params=params or ControllerParams(), strategy=strategy,
                       move=MOVE, lam=list(lam), sig2=[0.3] * len(lam), plant=plant)
 

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from derivcheck import check_derivatives
+from tests.derivcheck import check_derivatives
 from symmotor.analysis import simplified as sm
 from symmotor.analysis import stability as st
 

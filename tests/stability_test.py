@@ -7,7 +7,7 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sps
 
-from derivcheck import _fd_jacobian, check_derivatives
+from tests.derivcheck import _fd_jacobian, check_derivatives
 from symmotor.analysis import armlinear as al
 from symmotor.analysis import stability as st
 from symmotor.model.arm import Arm

@@ -10,7 +10,7 @@ from symmotor.control.gating import GatingParams, Softmax, Strategy, soft_max
 from symmotor.control.protocol import Block
 from symmotor.control.training import checkpoint_fingerprint
 from symmotor.model.params import MoveParams, TargetParams
-from symmotor.recipes import empty_module
+from symmotor.recipes import random_modules
 
 MOVE = MoveParams(duration=0.2, sim_time=0.2)
 
@@ -139,10 +139,8 @@ def test_lambda_stays_on_the_simplex_over_many_steps(cls):
 
 
 def _controller(strategy):
-    mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    rng = np.random.default_rng(2)
-    for m in mods:  # modules that predict differently, so the gating has work to do
-        m.fd.W = 0.5 * rng.standard_normal(m.fd.W.shape)
+    # modules that predict differently, so the gating has work to do
+    mods = random_modules(2, seed=2, fd_scale=0.5, id_scale=0.0)
     return Controller(mods, strategy=strategy, move=MOVE, lam=[0.6, 0.4], sig2=[0.3, 0.3])
 
 

@@ -21,7 +21,7 @@ import pytest
 import xarray as xr
 from scipy import stats
 
-import sweep_sections  # noqa: F401  (registers sweep_demo in this process)
+from tests import sweep_sections  # noqa: F401  (registers sweep_demo in this process)
 from symmotor.cli import main
 from symmotor.reproduce import sweep
 from symmotor.reproduce.report import PlanError
