@@ -318,12 +318,14 @@ def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
 
     Examples
     --------
+    Task 4's start, quick (tasks 1 and 2 train in a few seconds):
+
     >>> import tempfile
-    >>> with tempfile.TemporaryDirectory() as tmp:  # doctest: +SKIP
+    >>> with tempfile.TemporaryDirectory() as tmp:
     ...     ctrl = two_module_task(controller_ik(tmp, quick=True), [0.9, 0.1], quick=True,
-    ...                            strategy="consolidating", checkpoint=tmp)
-    >>> ctrl.lam.tolist(), ctrl.sig2[1], ctrl.z[1]  # doctest: +SKIP
-    ([0.9, 0.1], 10.0, 0.0)
+    ...                            second_from_task2=True, checkpoint=tmp)
+    >>> ctrl.lam.tolist(), ctrl.strategy.name, bool(ctrl.sig2[1] != 10.0)
+    ([0.9, 0.1], 'softmax', True)
     """
     c1 = single_module_task("task1", copy.deepcopy(ik), seed, quick, checkpoint=checkpoint,
                             progress=progress)[0]
@@ -372,16 +374,17 @@ def task3_controller(ik, seed=0, strategy="softmax", quick=False, checkpoint=Non
     Examples
     --------
     A consolidating pair credits module 1 with its task-1 use and the new module with none
-    (a quick task 1 trains in about a minute, once):
+    (quick: task 1 trains in a few seconds):
 
     >>> import tempfile
-    >>> with tempfile.TemporaryDirectory() as tmp:  # doctest: +SKIP
-    ...     ik = controller_ik(tmp, quick=True)
-    ...     ctrl = task3_controller(ik, strategy="consolidating", quick=True,
-    ...                             checkpoint=tmp)
-    ...     hist = train(ctrl, thesis_task("task3", quick=True, cue=1.0))
-    >>> ctrl.z[0] > 0, ctrl.lam.shape  # doctest: +SKIP
-    (True, (2,))
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     ctrl = task3_controller(controller_ik(tmp, quick=True), strategy="consolidating",
+    ...                             quick=True, checkpoint=tmp)
+    >>> bool(ctrl.z[0] > 0), float(ctrl.z[1]), float(ctrl.sig2[1]), ctrl.lam.tolist()
+    (True, 0.0, 10.0, [0.9, 0.1])
+    >>> hist = train(ctrl, thesis_task("task3", quick=True, cue=1.0, reaches=8))
+    >>> len(hist["lambda_history"])
+    1
     """
     return two_module_task(ik, [0.9, 0.1], seed, quick, False, strategy, checkpoint,
                            progress)
