@@ -178,3 +178,27 @@ def test_a_strategy_without_rates_says_so():
 
     with pytest.raises(NotImplementedError, match="Lazy must implement rates"):
         Lazy().rates(ca.DM([1.0]), ca.DM([1.0]), ca.DM([0.0]), ca.DM.zeros(0), 0.0)
+
+
+@pytest.mark.parametrize("cls", CLASSES, ids=IDS)
+def test_initial_state_credits_recorded_use_only_where_the_state_is_use(cls):
+    # The strategies whose state is each module's competent use (the fixed record and
+    # consolidation with its variants) start from the use recorded before; the others
+    # keep their own start.
+    s = cls()
+    z = s.initial_state(3, use=[450.0, 2.5])
+    assert z.shape == (s.n_state(3),)
+    if issubclass(cls, (gating.Fixed, gating.Consolidating)):
+        np.testing.assert_array_equal(z, [450.0, 2.5, 0.0])
+    else:
+        np.testing.assert_array_equal(z, s.initial_state(3))
+    np.testing.assert_array_equal(s.initial_state(3), np.zeros(s.n_state(3)))
+
+
+@pytest.mark.parametrize("use,pattern", [
+    ([1.0, 2.0, 3.0], r"use has 3 values for 2 modules; at most 2"),
+    ([-1.0], r"use must be finite and >= 0, got \[-1\.0\]"),
+    ([np.nan], r"use must be finite and >= 0, got \[nan\]")])
+def test_initial_state_rejects_bad_use(use, pattern):
+    with pytest.raises(ValueError, match=pattern):
+        gating.Consolidating().initial_state(2, use=use)

@@ -42,7 +42,8 @@ from symmotor.model.params import check_positive
 
 __all__ = ["GatingParams", "Strategy", "Softmax", "Fixed", "Bayes", "Consolidating", "Pooled",
            "Cued", "DEFAULT_STRATEGY", "STRATEGIES", "register_strategy", "get_strategy",
-           "soft_max", "neg_log_likelihood", "pooled_variance", "competence", "competent_use"]
+           "soft_max", "neg_log_likelihood", "pooled_variance", "competence", "competent_use",
+           "usage_start"]
 
 #: The registry of strategies by name, filled by :func:`register_strategy` (the variants
 #: of :mod:`symmotor.control.gating_variants` are added when :mod:`symmotor.control` is
@@ -312,6 +313,32 @@ def competent_use(lam, sq_err, p):
     return lam * competence(sq_err, p)
 
 
+def usage_start(n, use=None):
+    """Competent-use integrals of ``n`` modules at the start: ``use`` for the first
+    ``len(use)`` modules (recorded before, in seconds), zero for the others.
+
+    Raises
+    ------
+    ValueError
+        For more than ``n`` values in ``use``, or a negative or non-finite one.
+
+    Examples
+    --------
+    >>> usage_start(3, [2.5])
+    array([2.5, 0. , 0. ])
+    """
+    z = np.zeros(n)
+    if use is None:
+        return z
+    use = np.asarray(use, dtype=float).ravel()
+    if use.size > n:
+        raise ValueError(f"use has {use.size} values for {n} modules; at most {n}")
+    if not np.all(np.isfinite(use)) or np.any(use < 0):
+        raise ValueError(f"use must be finite and >= 0, got {use.tolist()}")
+    z[:use.size] = use
+    return z
+
+
 @register_strategy
 class Fixed(Strategy):
     """Responsibilities held constant (tasks 1 and 2: one module, lambda = 1); the
@@ -324,6 +351,11 @@ class Fixed(Strategy):
     def n_state(self, n):
         """One competent-use integral per module."""
         return n
+
+    def initial_state(self, n, use=None):
+        """The record goes on from the competent use ``use`` of the first modules
+        (:func:`usage_start`)."""
+        return usage_start(n, use)
 
     def rates(self, lam, sig2, sq_err, z, cue):
         """Zero responsibility rate; variance rate of (5.6); competent use."""
@@ -431,13 +463,9 @@ class Consolidating(Bayes):
         return n
 
     def initial_state(self, n, use=None):
-        """The usage integrals at the start: the competent use ``use`` recorded by the
-        first modules (trained before, e.g. in task 1), zero for the new ones.
-
-        Raises
-        ------
-        ValueError
-            For more than ``n`` values in ``use``, or a negative or non-finite one.
+        """The usage integrals at the start (:func:`usage_start`): the competent use
+        recorded by the first modules (trained before, e.g. in task 1), zero for the new
+        ones.
 
         Examples
         --------
@@ -446,16 +474,7 @@ class Consolidating(Bayes):
         >>> Consolidating().initial_state(2)
         array([0., 0.])
         """
-        z = np.zeros(self.n_state(n))
-        if use is None:
-            return z
-        use = np.asarray(use, dtype=float).ravel()
-        if use.size > n:
-            raise ValueError(f"use has {use.size} values for {n} modules; at most {n}")
-        if not np.all(np.isfinite(use)) or np.any(use < 0):
-            raise ValueError(f"use must be finite and >= 0, got {use.tolist()}")
-        z[:use.size] = use
-        return z
+        return usage_start(n, use)
 
     def competence(self, sq_err, sig2):
         """Present competence ``c_i`` in [0, 1] (:func:`competence`)."""

@@ -52,11 +52,10 @@ def _factory(ctx, name, c1):
     if name == "fixed":
         ctrl = task_controller([copy.deepcopy(c1.modules[0])], ik, [1.0], [s1], strategy,
                                plant=plant)
-        ctrl.z = c1.z.copy()
     else:
         ctrl = task_controller([copy.deepcopy(c1.modules[0]), copy.deepcopy(c1.modules[0])],
                                ik, [0.9, 0.1], [s1, 10.0], strategy, plant=plant)
-        ctrl.z = strategy.initial_state(2, use=c1.z)
+    ctrl.z = strategy.initial_state(ctrl.n, use=c1.z)
     start = ctrl.state
 
     def make():
