@@ -353,6 +353,9 @@ def test_a_killed_worker_has_its_job_rerun(tmp_path, monkeypatch):
     removed."""
     from dask.distributed import Client, LocalCluster
     monkeypatch.setenv("PYTHONPATH", _env()["PYTHONPATH"])
+    # The worker processes start with this process's sys.path (multiprocessing), not
+    # necessarily with its environment: this folder goes on both.
+    monkeypatch.syspath_prepend(str(HERE))
     plan = sweep.parse_sweep("sweep_demo", "0-1", ["sweep_demo.scale=1,2"],
                              {"sweep_demo.hold": "2"}, imports=["sweep_sections"])
     out = tmp_path / "sw"
