@@ -1,7 +1,7 @@
 """A test-only reproduce section for the sweep tests: ``sweep_demo``, cheap and
 deterministic, with ``--set sweep_demo.*`` options (``scale``, ``fail`` at that scale,
 ``hold`` at that scale). Sweep workers import it by name (``--import sweep_sections``), so this folder
-must be on their ``PYTHONPATH``.
+must be on their ``PYTHONPATH``; the tests import it as ``tests.sweep_sections``.
 
 Each attempt leaves a marker ``started.<pid>.<ns>`` in the job's folder, so a test can
 tell which worker runs a job and how often it ran. With ``hold=S`` the first attempt of
