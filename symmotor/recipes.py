@@ -13,6 +13,12 @@ Recipe
    strategy="fixed")`` is the one-module controller of tasks 1 and 2.
 3. ``train(ctrl, thesis_task("task1"), checkpoint="out/checkpoints")`` is task 1;
    :func:`single_module_task` does 2-3 and returns the trained controller.
+4. ``ctrl = task3_controller(ik, seed, "pooled", checkpoint="out/checkpoints")`` is task
+   3's start (task 1's module beside an empty one) under a gating strategy;
+   :func:`two_module_task` also starts task 4.
+
+:func:`random_pair` (two small modules with seeded random weights) is the set-up of the
+examples and tests of the two-module analyses.
 
 Examples
 --------
