@@ -13,6 +13,12 @@ Recipe
    strategy="fixed")`` is the one-module controller of tasks 1 and 2.
 3. ``train(ctrl, thesis_task("task1"), checkpoint="out/checkpoints")`` is task 1;
    :func:`single_module_task` does 2-3 and returns the trained controller.
+4. ``ctrl = task3_controller(ik, seed, "pooled", checkpoint="out/checkpoints")`` is task
+   3's start (task 1's module beside an empty one) under a gating strategy;
+   :func:`two_module_task` also starts task 4.
+
+:func:`random_pair` (two small modules with seeded random weights) is the set-up of the
+examples and tests of the two-module analyses.
 
 Examples
 --------
@@ -28,13 +34,14 @@ Sizes(fd_nodes=4, id_nodes=3)
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from symmotor.control.controller import Controller, ControllerParams, Module
-from symmotor.control.gating import DEFAULT_STRATEGY
+from symmotor.control.gating import DEFAULT_STRATEGY, get_strategy
 from symmotor.control.protocol import Block
 from symmotor.control.training import train
 from symmotor.model.arm import Arm
@@ -44,8 +51,9 @@ from symmotor.networks.kinematics import KinematicParams, load_or_train
 from symmotor.networks.rbf import RBFNet
 
 __all__ = ["Sizes", "sizes", "AlphaReadings", "ALPHA", "CONTROLLER_WORKSPACE",
-           "THESIS_TASKS", "empty_module", "controller_kinematics", "controller_ik",
-           "task_controller", "thesis_task", "single_module_task", "home_loop_limit",
+           "THESIS_TASKS", "empty_module", "random_modules", "random_pair",
+           "controller_kinematics", "controller_ik", "task_controller", "thesis_task",
+           "single_module_task", "two_module_task", "task3_controller", "home_loop_limit",
            "TunedSteps", "tune_step_sizes"]
 
 
@@ -120,6 +128,100 @@ def empty_module(fd_nodes=4, id_nodes=3, name=""):
                   RBFNet(id_grid(id_nodes), 2, name=f"id{name}"))
 
 
+def random_modules(n=2, fd_nodes=2, id_nodes=2, seed=0, fd_scale=0.05, id_scale=0.01,
+                   same=False):
+    """``n`` modules of :func:`empty_module` (named ``"0"``, ``"1"``, ...) with seeded
+    random weights, for examples and tests that need modules which predict differently.
+
+    The weights are drawn from ``numpy.random.default_rng(seed)`` module by module: the
+    forward net's ``fd_scale * N(0, 1)``, then the inverse net's ``id_scale * N(0, 1)``; a
+    scale of 0 leaves those weights at zero and draws nothing for them.
+
+    Parameters
+    ----------
+    n : int
+        Number of modules (>= 1).
+    fd_nodes, id_nodes : int
+        Centres per input of the forward and inverse nets (2: 64 nodes each).
+    seed : int
+        Seed of the generator.
+    fd_scale, id_scale : float
+        Standard deviations of the forward and inverse weights (>= 0).
+    same : bool
+        Every module with the first module's weights (the same command for every lambda,
+        the same errors).
+
+    Returns
+    -------
+    list of Module
+
+    Raises
+    ------
+    ValueError
+        For ``n`` < 1 or a negative or non-finite scale.
+
+    Examples
+    --------
+    >>> mods = random_modules(2, seed=0)
+    >>> [m.fd.name for m in mods], mods[0].fd.W.shape
+    (['fd0', 'fd1'], (2, 64))
+    >>> bool(np.all(mods[0].fd.W != mods[1].fd.W))
+    True
+    >>> twins = random_modules(2, id_scale=0.0, same=True)
+    >>> bool(np.all(twins[0].fd.W == twins[1].fd.W)), float(np.abs(twins[1].id.W).max())
+    (True, 0.0)
+    """
+    if int(n) != n or n < 1:
+        raise ValueError(f"random_modules: n must be an integer >= 1, got {n!r}")
+    for key, v in (("fd_scale", fd_scale), ("id_scale", id_scale)):
+        if not np.isfinite(v) or v < 0:
+            raise ValueError(f"random_modules: {key} must be finite and >= 0, got {v!r}")
+    rng = np.random.default_rng(seed)
+    mods = [empty_module(fd_nodes, id_nodes, name=str(i)) for i in range(int(n))]
+    for m in mods[:1] if same else mods:
+        if fd_scale:
+            m.fd.W = fd_scale * rng.standard_normal(m.fd.W.shape)
+        if id_scale:
+            m.id.W = id_scale * rng.standard_normal(m.id.W.shape)
+    for m in mods[1:] if same else ():
+        m.fd.W, m.id.W = mods[0].fd.W.copy(), mods[0].id.W.copy()
+    return mods
+
+
+def random_pair(strategy="softmax", lam=(0.5, 0.5), sig2=(0.3, 0.72), seed=0, fd_nodes=2,
+                id_nodes=2, fd_scale=0.05, id_scale=0.01, same=False, **kwargs):
+    """A controller of two :func:`random_modules` (seeded small random weights): the
+    smallest set-up on which every analysis of the two-module controller runs in seconds.
+
+    Parameters
+    ----------
+    strategy : str or Strategy
+        The gating strategy (the thesis's soft-max by default).
+    lam, sig2 : sequence of float
+        Initial responsibilities and filtered variances of the two modules (sigma^2 of
+        tasks 1 and 2 of the thesis by default).
+    seed, fd_nodes, id_nodes, fd_scale, id_scale, same
+        Those of :func:`random_modules`.
+    **kwargs
+        Passed to :class:`~symmotor.control.controller.Controller` (e.g. ``move``,
+        ``plant``, ``params``, ``ik``).
+
+    Returns
+    -------
+    Controller
+
+    Examples
+    --------
+    >>> ctrl = random_pair()
+    >>> ctrl.n, ctrl.lam.tolist(), ctrl.sig2.tolist(), ctrl.strategy.name
+    (2, [0.5, 0.5], [0.3, 0.72], 'softmax')
+    >>> float(random_pair(seed=1).modules[0].fd.W[0, 0]) != float(ctrl.modules[0].fd.W[0, 0])
+    True
+    """
+    mods = random_modules(2, fd_nodes, id_nodes, seed, fd_scale, id_scale, same)
+    return Controller(mods, lam=list(lam), sig2=list(sig2), strategy=strategy, **kwargs)
+
+
 def controller_kinematics(models_dir, seed=0, quick=False, progress=None):
     """The learned kinematic nets (section 7.3) the controller uses, trained on
     :data:`CONTROLLER_WORKSPACE` or loaded from ``models_dir/controller``.
@@ -182,6 +284,116 @@ def single_module_task(name, ik, seed=0, quick=False, checkpoint=None, progress=
     hist = train(ctrl, thesis_task(name, seed, quick), checkpoint=checkpoint,
                  progress=progress)
     return ctrl, hist
+
+
+def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
+                    strategy="softmax", checkpoint=None, progress=None):
+    """The start of tasks 3 and 4 (section 7.5.2): module 1 from task 1 and module 2 from
+    task 2 (or empty, sigma^2 = 10), responsibilities ``lam0``.
+
+    Tasks 1 and 2 are trained by :func:`single_module_task` (or loaded from their finished
+    checkpoints in ``checkpoint``), each with its own copy of ``ik``. The gating is the
+    thesis's soft-max unless ``strategy`` says otherwise: the thesis ran tasks 3 and 4 with
+    it, so it is named here rather than taken from
+    :data:`~symmotor.control.gating.DEFAULT_STRATEGY`. The strategy's state starts from
+    the competent use the trained modules recorded
+    (:meth:`~symmotor.control.gating.Strategy.initial_state`).
+
+    Parameters
+    ----------
+    ik : RBFNet
+        The inverse kinematic net (:func:`controller_ik`).
+    lam0 : sequence of float
+        The two initial responsibilities.
+    seed : int
+        The run's seed (each task adds its offset, :data:`THESIS_TASKS`).
+    quick : bool
+        Quick sizes and blocks (:func:`sizes`, :func:`thesis_task`).
+    second_from_task2 : bool
+        Module 2 from task 2 (task 4) instead of an empty one (task 3).
+    strategy : str or Strategy
+        The gating strategy (a name or an instance, e.g. with changed constants).
+    checkpoint : path, optional
+        The checkpoint folder of tasks 1 and 2.
+    progress : callable, optional
+        Progress callback of :func:`~symmotor.control.training.train`.
+
+    Returns
+    -------
+    Controller
+
+    Examples
+    --------
+    Task 4's start, quick (tasks 1 and 2 train in a few seconds):
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     ctrl = two_module_task(controller_ik(tmp, quick=True), [0.9, 0.1], quick=True,
+    ...                            second_from_task2=True, checkpoint=tmp)
+    >>> ctrl.lam.tolist(), ctrl.strategy.name, bool(ctrl.sig2[1] != 10.0)
+    ([0.9, 0.1], 'softmax', True)
+    """
+    c1 = single_module_task("task1", copy.deepcopy(ik), seed, quick, checkpoint=checkpoint,
+                            progress=progress)[0]
+    use = [float(c1.z[0])]
+    if second_from_task2:
+        c2 = single_module_task("task2", copy.deepcopy(ik), seed, quick,
+                                checkpoint=checkpoint, progress=progress)[0]
+        m2, s2 = copy.deepcopy(c2.modules[0]), float(c2.sig2[0])
+        use.append(float(c2.z[0]))
+    else:
+        m2, s2 = empty_module(*sizes(quick)), 10.0
+    strategy = get_strategy(strategy)
+    ctrl = task_controller([copy.deepcopy(c1.modules[0]), m2], ik, lam0,
+                           [float(c1.sig2[0]), s2], strategy)
+    ctrl.z = strategy.initial_state(2, use=use)
+    return ctrl
+
+
+def task3_controller(ik, seed=0, strategy="softmax", quick=False, checkpoint=None,
+                     progress=None):
+    """Task 3's start (section 7.5.2): the task-1 module and an empty module of variance
+    10, lambda(0) = [.9, .1], gated by ``strategy`` (:func:`two_module_task`).
+
+    Train it on ``thesis_task("task3", seed, quick, cue=1.0)`` (the cue marks the curl
+    field for the cued strategy).
+
+    Parameters
+    ----------
+    ik : RBFNet
+        The inverse kinematic net (:func:`controller_ik`).
+    seed : int
+        The run's seed.
+    strategy : str or Strategy
+        The gating strategy (default the thesis's soft-max).
+    quick : bool
+        Quick sizes and blocks.
+    checkpoint : path, optional
+        The checkpoint folder of task 1 (trained there once, then loaded).
+    progress : callable, optional
+        Progress callback of :func:`~symmotor.control.training.train`.
+
+    Returns
+    -------
+    Controller
+
+    Examples
+    --------
+    A consolidating pair credits module 1 with its task-1 use and the new module with none
+    (quick: task 1 trains in a few seconds):
+
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     ctrl = task3_controller(controller_ik(tmp, quick=True), strategy="consolidating",
+    ...                             quick=True, checkpoint=tmp)
+    >>> bool(ctrl.z[0] > 0), float(ctrl.z[1]), float(ctrl.sig2[1]), ctrl.lam.tolist()
+    (True, 0.0, 10.0, [0.9, 0.1])
+    >>> hist = train(ctrl, thesis_task("task3", quick=True, cue=1.0, reaches=8))
+    >>> len(hist["lambda_history"])
+    1
+    """
+    return two_module_task(ik, [0.9, 0.1], seed, quick, False, strategy, checkpoint,
+                           progress)
 
 
 def home_loop_limit(b_c=0.0, id_nodes=3):

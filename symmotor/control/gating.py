@@ -42,7 +42,8 @@ from symmotor.model.params import check_positive
 
 __all__ = ["GatingParams", "Strategy", "Softmax", "Fixed", "Bayes", "Consolidating", "Pooled",
            "Cued", "DEFAULT_STRATEGY", "STRATEGIES", "register_strategy", "get_strategy",
-           "soft_max", "neg_log_likelihood", "pooled_variance", "competence", "competent_use"]
+           "soft_max", "neg_log_likelihood", "pooled_variance", "competence", "competent_use",
+           "usage_start"]
 
 #: The registry of strategies by name, filled by :func:`register_strategy` (the variants
 #: of :mod:`symmotor.control.gating_variants` are added when :mod:`symmotor.control` is
@@ -177,8 +178,9 @@ class Strategy:
     -----
     A subclass must implement :meth:`rates`. It may override
 
-    ``n_state(n)``, ``initial_state(n)``
-        size and initial value of ``z`` (default: no state);
+    ``n_state(n)``, ``initial_state(n, use=None)``
+        size and initial value of ``z``, given the competent use the first modules
+        recorded before (default: no state);
     ``step(lam, sig2, sq_err, z, cue, dt)``
         the 5 ms update (default: the Euler step of :meth:`rates`; override when lambda
         must stay on the simplex for any error; its first-order expansion in ``dt`` must
@@ -234,8 +236,28 @@ class Strategy:
         """Size of the strategy's own state for ``n`` modules."""
         return 0
 
-    def initial_state(self, n):
-        """Initial value of the strategy's own state."""
+    def initial_state(self, n, use=None):
+        """Initial value of the strategy's own state for ``n`` modules.
+
+        Parameters
+        ----------
+        n : int
+            Number of modules.
+        use : sequence of float, optional
+            Competent use each of the first ``len(use)`` modules recorded before (the
+            state ``z`` of a :class:`Fixed` controller they were trained in, in seconds);
+            the others are new. Strategies that do not act on it ignore it.
+
+        Returns
+        -------
+        ndarray
+            ``n_state(n)`` values; zeros by default.
+
+        Examples
+        --------
+        >>> Softmax().initial_state(2, use=[450.0])
+        array([], dtype=float64)
+        """
         return np.zeros(self.n_state(n))
 
     def rates(self, lam, sig2, sq_err, z, cue):
@@ -291,6 +313,32 @@ def competent_use(lam, sq_err, p):
     return lam * competence(sq_err, p)
 
 
+def usage_start(n, use=None):
+    """Competent-use integrals of ``n`` modules at the start: ``use`` for the first
+    ``len(use)`` modules (recorded before, in seconds), zero for the others.
+
+    Raises
+    ------
+    ValueError
+        For more than ``n`` values in ``use``, or a negative or non-finite one.
+
+    Examples
+    --------
+    >>> usage_start(3, [2.5])
+    array([2.5, 0. , 0. ])
+    """
+    z = np.zeros(n)
+    if use is None:
+        return z
+    use = np.asarray(use, dtype=float).ravel()
+    if use.size > n:
+        raise ValueError(f"use has {use.size} values for {n} modules; at most {n}")
+    if not np.all(np.isfinite(use)) or np.any(use < 0):
+        raise ValueError(f"use must be finite and >= 0, got {use.tolist()}")
+    z[:use.size] = use
+    return z
+
+
 @register_strategy
 class Fixed(Strategy):
     """Responsibilities held constant (tasks 1 and 2: one module, lambda = 1); the
@@ -303,6 +351,11 @@ class Fixed(Strategy):
     def n_state(self, n):
         """One competent-use integral per module."""
         return n
+
+    def initial_state(self, n, use=None):
+        """The record goes on from the competent use ``use`` of the first modules
+        (:func:`usage_start`)."""
+        return usage_start(n, use)
 
     def rates(self, lam, sig2, sq_err, z, cue):
         """Zero responsibility rate; variance rate of (5.6); competent use."""
@@ -408,6 +461,20 @@ class Consolidating(Bayes):
     def n_state(self, n):
         """One usage integral per module."""
         return n
+
+    def initial_state(self, n, use=None):
+        """The usage integrals at the start (:func:`usage_start`): the competent use
+        recorded by the first modules (trained before, e.g. in task 1), zero for the new
+        ones.
+
+        Examples
+        --------
+        >>> Consolidating().initial_state(2, use=[450.0])
+        array([450.,   0.])
+        >>> Consolidating().initial_state(2)
+        array([0., 0.])
+        """
+        return usage_start(n, use)
 
     def competence(self, sq_err, sig2):
         """Present competence ``c_i`` in [0, 1] (:func:`competence`)."""
