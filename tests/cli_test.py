@@ -12,7 +12,7 @@ from hypothesis import given, settings, strategies as st
 
 from symmotor.cli import parse_plan
 from symmotor.reproduce.report import PlanError, Section
-from tests.fault_points import start_paused, symmotor
+from tests.fault_points import sigint_default, start_paused, symmotor
 
 from symmotor.model.simulate import openloop_reaches, rms_error
 from symmotor.model.trajectory import targets
@@ -145,17 +145,11 @@ def test_failed_section_is_recorded_exit_1_json_still_only_json(tmp_path):
     assert debug.stderr.strip().splitlines()[-1].startswith("symmotor: error: ")
 
 
-def _sigint_default():
-    """Ctrl-C as in a terminal even when the tests run as a background job (which starts
-    with SIGINT ignored, and a child inherits that)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 @pytest.mark.slow
 def test_ctrl_c_names_the_section_and_exits_130(tmp_path):
     proc, _ = start_paused(symmotor("reproduce", "--only", "openloop", "--out",
                                     tmp_path / "out"), "openloop: start",
-                           preexec_fn=_sigint_default)
+                           preexec_fn=sigint_default)
     proc.send_signal(signal.SIGINT)
     err = proc.stderr.read()
     assert proc.wait(timeout=60) == 130, err
@@ -173,7 +167,7 @@ def test_ctrl_c_with_sections_side_by_side_names_them_and_exits_130(tmp_path, to
     proc, _ = start_paused(symmotor("reproduce", "--only", "openloop,ideal_responsibility",
                                     "--jobs", "2", "--out", tmp_path / "out"),
                            ["openloop: start", "ideal_responsibility: start"],
-                           start_new_session=True, preexec_fn=_sigint_default)
+                           start_new_session=True, preexec_fn=sigint_default)
     if to_group:
         os.killpg(proc.pid, signal.SIGINT)
     else:

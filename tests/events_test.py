@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from tests.fault_points import start_paused
+from tests.fault_points import sigint_default, start_paused
 from symmotor.util import events
 
 SCRIPT = ("from symmotor.util.events import event, scope\n"
@@ -51,7 +51,8 @@ def test_bad_seconds_are_named(monkeypatch, bad):
 
 
 def test_a_pause_lasts_until_a_signal():
-    proc, lines = start_paused([sys.executable, "-c", SCRIPT], "sec: two")
+    proc, lines = start_paused([sys.executable, "-c", SCRIPT], "sec: two",
+                               preexec_fn=sigint_default)
     assert lines[-1] == "symmotor-event: sec: two (paused)\n"
     proc.send_signal(signal.SIGINT)      # as a Ctrl-C
     err = proc.stderr.read()

@@ -8,6 +8,7 @@ machine's speed, the fault lands inside the work that it is meant to interrupt.
 ``SYMMOTOR_SLOW`` in the tests' environment slows every event of these runs down.
 """
 import os
+import signal
 import subprocess
 import sys
 
@@ -18,6 +19,12 @@ PAUSED = " (paused)"
 def symmotor(*args):
     """The command line ``python -m symmotor ARGS``."""
     return [sys.executable, "-m", "symmotor", *map(str, args)]
+
+
+def sigint_default():
+    """``preexec_fn`` for a child that must see Ctrl-C as in a terminal even when the tests
+    run as a background job (which starts with SIGINT ignored, and a child inherits that)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _env(**extra):
