@@ -18,7 +18,10 @@ with ``q`` the switch rate (``GatingParams.switch_rate``: the stickiness is ``1 
 per step) and ``a`` the ``concentration`` (seconds of use a module is credited with
 before it has any, so that an unused module keeps a prior of ``a / sum_j (z_j + a)``).
 With uninformative errors (``e_i`` equal) lambda relaxes to ``pi``: the most experienced
-module is expressed again, the mechanism COIN gives for spontaneous recovery.
+module is expressed again, the mechanism COIN gives for spontaneous recovery. Channel
+trials are not uninformative for these forward models (the documentation's
+motor-adaptation paradigms page measures it over seeds 0-19: no spontaneous recovery), and
+``concentration`` is not tuned.
 
 Examples
 --------
