@@ -51,7 +51,8 @@ from symmotor.model.plant import Plant
 
 __all__ = ["arm_linearisation", "WorkspacePoles", "arm_poles_over_workspace",
            "CriticalGain", "critical_curl_gain", "LearningLoopLimit",
-           "feedback_error_step_limit", "StepSizes", "propose_step_sizes"]
+           "feedback_error_step_limit", "learning_loop_map", "LearningLoopBoundary",
+           "learning_loop_boundary", "StepSizes", "propose_step_sizes"]
 
 
 @functools.lru_cache(maxsize=16)
@@ -406,6 +407,254 @@ def feedback_error_step_limit(g_norm2, plant=None, posture_q=(0.0, 1.5), field=N
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if rho(mid) < 1 else (lo, mid)
     return LearningLoopLimit(hi, float(g_norm2), probe)
+
+
+def _expm_symbolic(M, squarings=9, order=12):
+    """``exp(M)`` of a symbolic matrix in CasADi operations (so that continuation can
+    differentiate it twice; :func:`scipy.linalg.expm` takes numbers only): the Taylor
+    polynomial of ``M / 2**squarings``, squared back (accurate to rounding for
+    ``|M| / 2**squarings`` well below 1)."""
+    n = M.shape[0]
+    A = M / 2.0 ** squarings
+    E, term = ca.DM.eye(n), ca.DM.eye(n)
+    for k in range(1, order + 1):
+        term = ca.mtimes(term, A) / k
+        E = E + term
+    for _ in range(squarings):
+        E = ca.mtimes(E, E)
+    return E
+
+
+def learning_loop_map(g_norm2, plant=None, posture_q=None, dt=0.005, parameter="b_c",
+                      scale=10.0, alpha_scale=0.01):
+    """The feedback-error loop (7.7) at rest as a map ``P(xi, a, c)`` with the step size
+    and a field parameter symbolic.
+
+    ``xi = [s; u]`` (arm state deviation and the inverse model's output), and with the
+    zero-order hold ``(Ad, Bd)`` of the arm linearised at ``posture_q`` with the field
+    parameter ``parameter = scale c``, ``P = [[Ad - k Bd C, Bd], [-k C, I]] xi`` with
+    ``k = alpha ||g||^2`` and ``alpha = alpha_scale a``: the loop of
+    :func:`feedback_error_step_limit`, whose stability boundary
+    :func:`learning_loop_boundary` continues.
+
+    Parameters
+    ----------
+    g_norm2 : float
+        ``||g||^2`` of the inverse model's activation vector at the posture.
+    plant : Plant, optional
+        The arm and its field (the thesis's arm in the curl field by default).
+    posture_q : array-like, optional
+        Joint angles of the rest posture (home, the target centre, by default).
+    dt : float
+        Learning interval [s].
+    parameter : str
+        The field parameter ``c`` sets.
+    scale, alpha_scale : float
+        Units of ``c`` and ``a``.
+
+    Returns
+    -------
+    casadi.Function
+        ``(xi, a, c) -> P``.
+
+    Examples
+    --------
+    At ``c = 0`` the map's spectral radius is the one of
+    :func:`feedback_error_step_limit`'s loop:
+
+    >>> import casadi as ca
+    >>> import numpy as np
+    >>> from symmotor.analysis.armlinear import learning_loop_map
+    >>> from symmotor.model.arm import Arm
+    >>> q = Arm().ik([0.0, 0.35])
+    >>> P = learning_loop_map(4.2, posture_q=q)
+    >>> xi = ca.SX.sym("xi", 6)
+    >>> L = ca.Function("L", [xi], [ca.jacobian(P(xi, 5.0, 0.0), xi)])(np.zeros(6))
+    >>> round(float(np.max(np.abs(np.linalg.eigvals(np.asarray(L))))), 4)
+    1.0146
+    """
+    from symmotor.model.arm import Arm
+    from symmotor.model.params import TargetParams
+
+    plant = plant or Plant()
+    q = np.asarray(Arm(plant.arm).ik(TargetParams().center) if posture_q is None
+                   else posture_q, float)
+    names = list(plant.field.names)
+    if parameter not in names:
+        raise ValueError(f"parameter {parameter!r} is not a field parameter of the plant; "
+                         f"it has {names}")
+    a, c = ca.SX.sym("a"), ca.SX.sym("c")
+    pf = [ca.SX(float(v)) for v in np.asarray(plant.values()).ravel()]
+    pf[names.index(parameter)] = scale * c
+    s, qe = ca.SX.sym("s", 4), ca.SX.sym("qe", 2)
+    y = arm_mod.fk(s[:2], plant.arm)
+    ode = plant.rhs(s, qe, ca.vertcat(*pf), y, y)[0]
+    lin = ca.Function("lin", [s, qe, c], [ode, ca.jacobian(ode, s), ca.jacobian(ode, qe)])
+    rest = np.r_[q, 0.0, 0.0]
+    ode0, _, B0 = lin(rest, q, 0.0)  # q_eq with zero joint acceleration
+    qe0 = q - np.linalg.solve(np.asarray(B0)[2:], np.asarray(ode0).ravel()[2:])
+    _, A, B = lin(rest, qe0, c)
+    M = ca.blockcat([[A, B], [ca.SX.zeros(2, 6)]])
+    E = _expm_symbolic(M * dt)
+    Ad, Bd = E[:4, :4], E[:4, 4:]
+    C = ca.horzcat(ca.SX.eye(2), ca.SX.zeros(2, 2))
+    k = alpha_scale * a * float(g_norm2)
+    L = ca.blockcat([[Ad - k * ca.mtimes(Bd, C), Bd], [-k * C, ca.SX.eye(2)]])
+    xi = ca.SX.sym("xi", 6)
+    return ca.Function("loop", [xi, a, c], [ca.mtimes(L, xi)], ["xi", "a", "c"], ["xi_next"])
+
+
+@dataclass(frozen=True, eq=False)
+class LearningLoopBoundary:
+    """The learning loop's stability boundary (:func:`learning_loop_boundary`).
+
+    Parameters
+    ----------
+    summary : dict
+        JSON-safe results.
+    branch : Branch or None
+        The loop's fixed point ``xi = 0`` continued in the step size at the first field
+        value (None without a loss of stability).
+    """
+
+    summary: dict
+    branch: object
+
+
+def learning_loop_boundary(g_norm2, plant=None, posture_q=None, parameter="b_c",
+                           values=(0.0, 20.0, 40.0, 60.0), alpha_p=(0.1, 5.0),
+                           task_alpha=None, dt=0.005, scale=10.0, alpha_scale=0.01):
+    """The stability boundary of the feedback-error loop (7.7) in (field parameter, step
+    size), continued.
+
+    The loop's fixed point ``xi = 0`` of :func:`learning_loop_map` is continued in the
+    step size at the first of ``values`` (``alpha = alpha_scale p``, ``p`` over
+    ``alpha_p``) to where it loses stability (a Neimark-Sacker or flip point), and that
+    point is continued in the field parameter
+    (:func:`~symmotor.analysis.continuation.continue_special_point`) in pieces that land
+    on each of ``values``, where it is checked against the bisection of the spectral
+    radius (:func:`feedback_error_step_limit`). Along the curve the crossing
+    multipliers must be the largest (a true boundary). With ``task_alpha`` the fixed
+    point is also continued in the field parameter at that step size: the field value
+    beyond which it destabilises the loop.
+
+    Parameters
+    ----------
+    g_norm2 : float
+        ``||g||^2`` of the inverse model at the posture.
+    plant : Plant, optional
+        The arm and its field.
+    posture_q : array-like, optional
+        Joint angles of the rest posture (home by default).
+    parameter : str
+        The field parameter.
+    values : sequence of float
+        Its values, increasing: the curve's start, the ends of its pieces and the
+        checks.
+    alpha_p : (float, float)
+        Range of the step-size continuation in units of ``alpha_scale``.
+    task_alpha : float, optional
+        A step size whose loss of stability in the field parameter is located.
+    dt : float
+        Learning interval [s].
+    scale, alpha_scale : float
+        Units of the field parameter and of the step size in continuation.
+
+    Returns
+    -------
+    LearningLoopBoundary
+        ``summary``: ``<parameter>`` and ``alpha_id`` along the curve, ``kind``,
+        ``angle_rad`` and ``frequency_hz`` of the crossing multipliers,
+        ``largest_other_modulus``, ``g_norm2``, ``checks`` (``<parameter>``,
+        ``continued``, ``bisection``, ``relative_difference``), with ``task_alpha``
+        ``tasks_alpha_id`` and ``tasks_alpha_unstable_above_<parameter>``, and
+        ``wall_s``; or ``error`` if the loop keeps its stability over ``alpha_p``.
+
+    Examples
+    --------
+    >>> from symmotor.analysis.armlinear import (feedback_error_step_limit,
+    ...                                          learning_loop_boundary)
+    >>> from symmotor.model.arm import Arm
+    >>> q = Arm().ik([0.0, 0.35])
+    >>> b = learning_loop_boundary(4.2, posture_q=q, values=(0.0, 20.0)).summary
+    >>> ref = feedback_error_step_limit(4.2, posture_q=q, field={"b_c": 20.0}).alpha_limit
+    >>> b["kind"], b["b_c"][-1], bool(abs(b["alpha_id"][-1] - ref) < 1e-6 * ref)
+    ('neimark_sacker', 20.0, True)
+    """
+    import time
+
+    from symmotor.analysis.continuation import (SpecialPoint, continue_fixed_points,
+                                                continue_special_point)
+    from symmotor.model.arm import Arm
+    from symmotor.model.params import TargetParams
+
+    t0 = time.time()
+    values = [float(v) for v in values]
+    if len(values) < 2 or any(b <= a for a, b in zip(values, values[1:])):
+        raise ValueError(f"values must be two or more increasing numbers, got {values}")
+    plant_ = plant or Plant()
+    q = np.asarray(Arm(plant_.arm).ik(TargetParams().center) if posture_q is None
+                   else posture_q, float)
+    P3 = learning_loop_map(g_norm2, plant, q, dt, parameter, scale, alpha_scale)
+    xi, a = ca.SX.sym("xi", 6), ca.SX.sym("a")
+    P1 = ca.Function("loop0", [xi, a], [P3(xi, a, values[0] / scale)])
+    branch = continue_fixed_points(P1, np.zeros(6), alpha_p[0], alpha_p[1], step=0.05,
+                                   max_step=0.25)
+    crossing = next((sp for sp in branch.special if sp.kind != "fold"), None)
+    if crossing is None:
+        lo, hi = alpha_scale * alpha_p[0], alpha_scale * alpha_p[1]
+        return LearningLoopBoundary({"error": f"no loss of stability in alpha_id in "
+                                              f"({lo:g}, {hi:g})",
+                                     parameter: [], "alpha_id": []}, None)
+    # Continue in pieces that land on each checked value exactly.
+    p1, p2, theta = [], [], []
+    point, start = crossing, values[0]
+    for stop in values[1:]:
+        curve = continue_special_point(P3, point, start / scale, stop / scale, map=True,
+                                       step=0.05, max_step=0.25)
+        keep = slice(0 if not p1 else 1, None)
+        p1 += (alpha_scale * curve.p1[keep]).tolist()
+        p2 += (scale * curve.p2[keep]).tolist()
+        theta += np.angle(curve.eigenvalue[keep]).tolist()
+        if curve.stop != "p_stop":
+            break
+        point = SpecialPoint(crossing.kind, float(curve.p1[-1]), curve.x[-1], 0, {})
+        start = stop
+    p1, p2 = np.array(p1), np.array(p2)
+    # Along the curve, the crossing multiplier must be the largest (a true boundary).
+    c = ca.SX.sym("c")
+    jac = ca.Function("L", [a, c], [ca.jacobian(P3(xi, a, c), xi)])  # P is linear in xi
+    others = []
+    for al, b in zip(p1, p2):
+        mods = np.sort(np.abs(np.linalg.eigvals(np.asarray(jac(al / alpha_scale,
+                                                               b / scale), float))))[::-1]
+        others.append(float(mods[2] if crossing.kind == "neimark_sacker" else mods[1]))
+    checks = []
+    for b in values:
+        j = int(np.argmin(np.abs(p2 - b)))
+        if abs(p2[j] - b) > 1e-9:
+            continue
+        ref = feedback_error_step_limit(g_norm2, plant=plant, posture_q=q,
+                                        field={parameter: b}, dt=dt).alpha_limit
+        checks.append({parameter: b, "continued": float(p1[j]), "bisection": ref,
+                       "relative_difference": abs(p1[j] - ref) / ref})
+    res = {parameter: p2.tolist(), "alpha_id": p1.tolist(), "kind": crossing.kind}
+    if task_alpha is not None:
+        # The field value beyond which the step destabilises the loop, located directly
+        # by continuing the loop's fixed point in the field parameter at that step.
+        c = ca.SX.sym("c")
+        at_task = ca.Function("loop_tasks", [xi, c], [P3(xi, task_alpha / alpha_scale, c)])
+        in_b = continue_fixed_points(at_task, np.zeros(6), values[0] / scale,
+                                     values[-1] / scale, step=0.05, max_step=0.25)
+        lost = [scale * sp.p for sp in in_b.special if sp.kind != "fold"]
+        res.update({"tasks_alpha_id": task_alpha,
+                    f"tasks_alpha_unstable_above_{parameter}":
+                        float(lost[0]) if lost else None})
+    res.update({"angle_rad": theta,
+                "frequency_hz": (np.abs(theta) / (2 * np.pi * dt)).tolist(),
+                "largest_other_modulus": max(others) if others else None,
+                "g_norm2": g_norm2, "checks": checks, "wall_s": time.time() - t0})
+    return LearningLoopBoundary(res, branch)
 
 
 @dataclass(frozen=True, eq=False)

@@ -14,17 +14,13 @@ compiled 5 ms move:
     the averaged dynamics ``log(mu) / T`` (first-order averaging over the cycle) and the
     Floquet multipliers of the periodic reaching cycle (the arm is reset at the start of
     each reach, so its own four multipliers are 0).
-:func:`lambda_cycle_map`
-    With the weights frozen and sigma^2 held, the responsibilities at the start of a
-    cycle to those at its end, ``lam -> P(lam)``, by running the controller's reaches
-    (2 modules). A fixed point of ``P`` is a periodic regime of the gating; its multiplier
-    ``dP/dlam`` (taken in log-odds coordinates, which are smooth up to the simplex's
-    edges; by AD, :func:`lambda_cycle_multiplier`) is the Floquet multiplier of the
-    lambda direction: inside the unit circle means the regime is stable
-    (:func:`lambda_fixed_point`). It is the regime of the frozen models; with learning
-    on (``learn=True``) the responsible module also learns within each reach, and the
-    regime can differ (a module whose forward model tracks the acceleration while it
-    learns keeps a context that its frozen model loses).
+:meth:`CycleMap.gating`
+    With the weights frozen, the gating state ``(lambda, sigma^2, z)`` over the cycle in
+    any context (field values as arguments): the map whose fixed points are the periodic
+    regimes of the gating (:class:`symmotor.analysis.regimes.GatingCycle`, continued in a
+    field parameter by :func:`symmotor.analysis.regimes.gating_regimes`). The
+    responsibilities alone, sigma^2 held, are mapped by
+    :func:`symmotor.analysis.lambdamap.lambda_cycle_map`.
 
 Usage
 -----
@@ -53,19 +49,16 @@ Usage
        frozen = cyclemap.CycleMap(atrest.continuous_form(ctrl), learn=False)
        pc = cyclemap.periodic_cycle(frozen, y)
 
-5. Or, for two modules and the plain controller, the lambda map and its fixed point;
-   with learning frozen (the default) the multiplier is taken by forward-mode AD
-   through the controller's step (:class:`GatingTangent`: no boundary layer acts, the
-   map is smooth), cross-checked by a step study of central differences
-   (:func:`step_study`) and the iteration's contraction; with ``learn=True`` (the
-   regime of training, where the boundary layers make the map piecewise smooth) by the
-   step study alone, ``reliable`` False where its steps disagree::
+5. Or the lambda map alone and its fixed point
+   (:func:`symmotor.analysis.lambdamap.lambda_fixed_point`, any number of modules)::
 
-       fp = cyclemap.lambda_fixed_point(ctrl, field={"b_c": 40.0}, cue=1.0)
+       from symmotor.analysis import lambdamap
+       fp = lambdamap.lambda_fixed_point(ctrl, field={"b_c": 40.0}, cue=1.0)
        fp["multiplier"], fp["reliable"], fp["differences"], fp["contraction"]
 """
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 
@@ -74,10 +67,8 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from symmotor.analysis import stability as st
-# Re-exported (not in __all__) for symmotor/reproduce/sections/gating.py, whose
 from symmotor.control.controller import Controller
 from symmotor.control.coupled import StateLayout
-from symmotor.control.protocol import reach_pairs
 from symmotor.model.arm import Arm
 from symmotor.model.params import TargetParams, check_finite
 from symmotor.model.trajectory import targets as centre_out_targets
@@ -85,8 +76,7 @@ from symmotor.kernel.build import compiled, jit_available
 from symmotor.util.parallel import thread_map
 
 __all__ = ["CycleMap", "iterate_cycles", "CycleSpectrum", "cycle_spectrum",
-           "PeriodicCycle", "periodic_cycle", "lambda_cycle_map", "lambda_fixed_point",
-           "GatingTangent", "lambda_cycle_multiplier", "step_study"]
+           "PeriodicCycle", "periodic_cycle", "FixedPointSolve", "newton_fixed_point"]
 
 
 # --------------------------------------------------------------------------- the slow state
@@ -123,10 +113,12 @@ class CycleMap:
     log : callable, optional
         ``log(message)``: called at most every 10 s during long runs of products with
         the count so far (progress; e.g. ``Context.log``).
+    cue : float
+        Context cue of the reaches (cued strategies only).
     """
 
     def __init__(self, ctrl: Controller, field=None, goals=None, start=None, learn=True,
-                 gate=True, jit=True, log=None):
+                 gate=True, jit=True, log=None, cue=0.0):
         tp = TargetParams()
         self.ctrl = ctrl
         self.goals = centre_out_targets(tp) if goals is None else \
@@ -142,13 +134,17 @@ class CycleMap:
         self.dim = self.layout.size - 4
         self.period = len(self.goals) * ctrl.move.sim_time
         self.Wk = ctrl.ik.W if ctrl.ik is not None else np.zeros((0, 0))
-        self.hyper = ctrl.hyper(field, learn=learn, gate=gate)
+        self.hyper = ctrl.hyper(field, learn=learn, gate=gate, cue=cue)
         self.field = dict(field or {})
+        self.cue = float(cue)
         self._jit = bool(jit)
         self._kernel = (ctrl.move_function(jit=ctrl.kernel_jit()) if jit and jit_available()
                         else None)
         self.move = self._functions("move") if self._kernel is None else self._kernel_reach
         self._tangent = None
+        self._frozen = [m.id.W.copy() for m in ctrl.modules] + [m.fd.W.copy()
+                                                                for m in ctrl.modules]
+        self._gating_move, self._gating_lock = None, threading.Lock()
         self.products = 0
         self.log, self._logged = log, time.time()
 
@@ -197,6 +193,50 @@ class CycleMap:
             k += n
         out = self._kernel(self.s0, *parts, target, Wk, hyper)
         return np.concatenate([np.ravel(o, order="F") for o in out[1:-1]])
+
+    def gating(self, lam, sig2, z, field=None):
+        """The gating state after one cycle with the weights frozen at the controller's
+        (learning off, gating on; safe to call from several threads at once).
+
+        Each reach runs the controller's whole 5 ms move (the in-place kernel of
+        ``move_function(jit=ctrl.kernel_jit())``, or the interpreted move without a
+        compiler or with ``jit=False``), so only (5.4)-(5.6), or the strategy's own
+        update, act.
+
+        Parameters
+        ----------
+        lam, sig2, z : array-like
+            Gating state at the start of the cycle.
+        field : dict, optional
+            Field parameter values of this cycle (the map's own by default).
+
+        Returns
+        -------
+        tuple of ndarray
+            ``(lam, sig2, z)`` after the last reach.
+
+        Raises
+        ------
+        FloatingPointError
+            If the gating state is not finite after the cycle.
+        """
+        c, n = self.ctrl, self.ctrl.n
+        with self._gating_lock:
+            if self._gating_move is None:
+                self._gating_move = (self._kernel if self._kernel is not None
+                                     else c.move_function(jit=c.kernel_jit() if self._jit
+                                                          else False))
+        hy = c.hyper(self.field if field is None else field, learn=False, gate=True,
+                     cue=self.cue)
+        lam, sig2, z = (np.asarray(v, float) for v in (lam, sig2, z))
+        for g in self.goals:
+            out = self._gating_move(self.s0, *self._frozen, lam, sig2, z,
+                                    np.r_[self.start, g], self.Wk, hy)
+            lam, sig2, z = (np.asarray(o, float).ravel() for o in out[1 + 2 * n:4 + 2 * n])
+        if not (np.all(np.isfinite(lam)) and np.all(np.isfinite(sig2))):
+            raise FloatingPointError(f"gating state not finite after a cycle in the field "
+                                     f"{self.field if field is None else field}")
+        return lam, sig2, z
 
     @property
     def tangent(self):
@@ -678,16 +718,20 @@ def periodic_cycle(cmap: CycleMap, y, blocks=("lambda", "sigma2"), warm=10, max_
     for _ in range(int(warm)):
         y = cmap(y)
         lam.append(y[cmap.blocks["lambda"]].copy())
-    it, r = 0, np.inf
-    J = None
-    for it in range(1, int(max_iter) + 1):
-        r = cmap(y)[idx] - y[idx]
-        J = cmap.block_jacobian(y, list(blocks), method=method)
-        if np.abs(r).max() < tol:
-            break
-        step = np.linalg.lstsq(J - np.eye(idx.size), -r, rcond=None)[0]
-        y[idx] += step
-    rmax = float(np.abs(r).max())
+    def value(yb):
+        full = y.copy()
+        full[idx] = yb
+        return cmap(full)[idx]
+
+    def jacobian(yb, _):
+        full = y.copy()
+        full[idx] = yb
+        return cmap.block_jacobian(full, list(blocks), method=method)
+
+    sol = newton_fixed_point(value, jacobian, y[idx], max_iter=max_iter, tol=tol,
+                             jacobian_at_solution=True)
+    y[idx] = sol.y
+    J, rmax, it = sol.jacobian, sol.residual, sol.iterations
     if not rmax < 1e3 * tol:
         raise st.EquilibriumError(f"periodic cycle not found: max |Phi - y| = {rmax:.3g} "
                                   f"after {it} Newton iterations")
@@ -699,394 +743,106 @@ def periodic_cycle(cmap: CycleMap, y, blocks=("lambda", "sigma2"), warm=10, max_
                          {"lambda": np.array(lam)})
 
 
-# --------------------------------------------------------------------------- lambda alone
-
-class GatingTangent:
-    """Forward-mode AD of the gating state through the controller's own 5 ms step with
-    the weights frozen: the exact derivative of the reaches behind
-    :func:`lambda_cycle_map`.
-
-    The controller's :meth:`~symmotor.control.controller.Controller.step_function`
-    (the equations the compiled kernel runs) is differentiated once by
-    ``casadi.jtimes`` along ``k`` directions in ``x = [s, lambda, sigma^2, z]`` and in
-    the hyper-parameters (field values, cue); a reach is its steps in turn, the values
-    and their tangents carried together. With learning frozen the weights, and so the
-    boundary layers of the learning rules, take no part: the map is as smooth as the
-    arm, the networks and the gating, and the derivative has no step to choose.
+@dataclass(frozen=True, eq=False)
+class FixedPointSolve:
+    """Result of :func:`newton_fixed_point`.
 
     Parameters
     ----------
-    ctrl : Controller
-        Supplies the step and the frozen weights (read at each call).
-    k : int
-        Number of tangent directions.
-
-    Examples
-    --------
-    Two identical modules, variances frozen: over one reach of ``n_steps`` steps the
-    soft-max Euler step (5.5) maps a change of ``lambda_1 - lambda_2`` to
-    ``(1 - dt / tau_lambda) ** n_steps`` times itself.
-
-    >>> import numpy as np
-    >>> from symmotor.analysis.cyclemap import GatingTangent
-    >>> from symmotor.control.controller import Controller
-    >>> from symmotor.control.gating import Softmax
-    >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import empty_module
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    >>> mods[0].fd.W = 0.05 * np.random.default_rng(0).standard_normal(mods[0].fd.W.shape)
-    >>> mods[1].fd.W = mods[0].fd.W.copy()
-    >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
-    ...                   strategy=Softmax(tau_sigma=1e300),
-    ...                   move=MoveParams(duration=0.1, sim_time=0.1))
-    >>> tan = GatingTangent(ctrl, k=1)
-    >>> hyper = ctrl.hyper(learn=False, gate=True)
-    >>> lam, sig2, z, Dlam, Dsig2, Dz = tan.reach(
-    ...     [0.0, 0.35], [0.0, 0.45], [0.6, 0.4], [1.0, 1.0], [], [[1.0], [-1.0]],
-    ...     [[0.0], [0.0]], np.zeros((0, 1)), hyper)
-    >>> r = (1 - ctrl.move.dt / ctrl.strategy.params.tau_lambda) ** ctrl.move.n_steps
-    >>> bool(np.allclose(Dlam.ravel(), [r, -r], rtol=0, atol=1e-14))
-    True
+    y : ndarray
+        The last iterate.
+    residual : float
+        ``max |P(y) - y|`` (inf where the map was not finite).
+    iterations : int
+        Newton iterations taken.
+    converged : bool
+        ``residual <= tol``.
+    jacobian : ndarray or None
+        The last Jacobian of ``P`` computed (at ``y`` when converged with
+        ``jacobian_at_solution``).
     """
 
-    def __init__(self, ctrl: Controller, k=1):
-        step = ctrl.step_function()
-        n = self.n = ctrl.n
-        ins = [ca.MX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(step.n_in())]
-        out = step(*ins)
-        il = 1 + 2 * n  # lam, sig2, z follow s and the weights
-        x = [ins[0], ins[il], ins[il + 1], ins[il + 2]]
-        hyper = ins[-1]
-        self.sizes = [v.numel() for v in x]
-        self.k = int(k)
-        self.n_hyper = hyper.numel()
-        y = ca.vertcat(out[0], out[il], out[il + 1], out[il + 2])
-        Dx = ca.MX.sym("Dx", sum(self.sizes), self.k)
-        Dh = ca.MX.sym("Dh", self.n_hyper, self.k)
-        dy = ca.jtimes(y, ca.vertcat(*x, hyper), ca.vertcat(Dx, Dh))
-        t, target, Wk = ins[il + 3], ins[il + 4], ins[il + 5]
-        self._f = ca.Function("gating_tangent_step",
-                              [*x, t, target, *ins[1:il], Wk, hyper, Dx, Dh], [y, dy])
-        self.ctrl = ctrl
-        self._arm = Arm(ctrl.arm_params)
-
-    def reach(self, start, goal, lam, sig2, z, Dlam, Dsig2, Dz, hyper, Dh=None):
-        """One reach from rest at ``start`` (learning frozen): the gating state at its end
-        and its tangents.
-
-        Parameters
-        ----------
-        start, goal : array-like
-            Hand start and goal [m].
-        lam, sig2, z : array-like
-            Gating state at the start.
-        Dlam, Dsig2, Dz : array-like
-            Its tangents, ``(n, k)``, ``(n, k)``, ``(n_z, k)``.
-        hyper : array-like
-            :meth:`~symmotor.control.controller.Controller.hyper` of the reach (learning
-            off).
-        Dh : array-like, optional
-            Tangent of ``hyper``, ``(n_hyper, k)`` (zero by default).
-
-        Returns
-        -------
-        tuple
-            ``(lam, sig2, z, Dlam, Dsig2, Dz)`` at the end of the reach.
-        """
-        c, (ns, nl, nsig, nz) = self.ctrl, self.sizes
-        W = [m.id.W for m in c.modules] + [m.fd.W for m in c.modules]
-        Wk = c.ik.W if c.ik is not None else np.zeros((0, 0))
-        start, goal = np.asarray(start, float), np.asarray(goal, float)
-        s = np.r_[self._arm.ik(start), 0.0, 0.0]
-        target = np.r_[start, goal]
-        st_ = [s, np.asarray(lam, float), np.asarray(sig2, float), np.asarray(z, float)]
-        D = np.vstack([np.zeros((ns, self.k)), np.reshape(Dlam, (nl, self.k)),
-                       np.reshape(Dsig2, (nsig, self.k)), np.reshape(Dz, (nz, self.k))])
-        Dh = np.zeros((self.n_hyper, self.k)) if Dh is None else np.reshape(
-            Dh, (self.n_hyper, self.k))
-        dt = c.move.dt
-        cuts = np.cumsum([0, ns, nl, nsig, nz])
-        fixed = [ca.DM(target), *[ca.DM(w) for w in W], ca.DM(Wk), ca.DM(hyper)]
-        Dh = ca.DM(Dh)
-        for j in range(c.move.n_steps):  # the constant inputs converted once per reach
-            y, D = self._f(*st_, j * dt, *fixed, D, Dh)
-            y, D = np.asarray(y, float).ravel(), np.asarray(D, float).reshape(-1, self.k)
-            st_ = [y[cuts[i]:cuts[i + 1]] for i in range(4)]
-        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(D))):
-            raise FloatingPointError(f"gating tangent not finite in the reach to "
-                                     f"{goal.tolist()}")
-        return (st_[1], st_[2], st_[3], D[cuts[1]:cuts[2]], D[cuts[2]:cuts[3]],
-                D[cuts[3]:cuts[4]])
+    y: np.ndarray
+    residual: float
+    iterations: int
+    converged: bool
+    jacobian: np.ndarray | None
 
 
-def lambda_cycle_map(ctrl, lam, field=None, cue=0.0, targets=None, learn=False):
-    """Responsibilities after one cycle of reaches (the 8 centre-out targets by default)
-    started from ``lam`` (2 modules), sigma^2 held at the controller's values.
+def newton_fixed_point(value, jacobian, y, max_iter=12, tol=1e-10, max_step=None,
+                       halvings=0, jacobian_at_solution=False):
+    """A fixed point ``P(y) = y`` of a map by Newton's method on ``P(y) - y``.
+
+    Each step solves ``(J - I) dy = -(P(y) - y)`` in the least-squares sense, is scaled
+    to at most ``max_step`` in its largest entry (where the map's slow directions make
+    the first steps long) and halved up to ``halvings`` times while the map is not
+    finite at the new point.
 
     Parameters
     ----------
-    ctrl : Controller
-        Left unchanged (weights, lambda, sigma^2 and z restored).
-    lam : array-like
-        Responsibilities at the start of the cycle.
-    field : dict, optional
-        Field parameter values of the context.
-    cue : float
-        Context cue.
-    targets : TargetParams or array-like, optional
-        The cycle's reaches, as in :class:`~symmotor.control.protocol.Block`.
-    learn : bool
-        Weight learning during the cycle (the weights start every cycle at the
-        controller's, so that the map is one of lambda alone). ``False`` (default): the
-        frozen models, the map of :func:`lambda_cycle_multiplier`. ``True``: the regime of
-        training, in which the responsible module also learns within each reach (and,
-        with the plain controller's boundary layers, the map is only piecewise smooth).
-
-    Returns
-    -------
-    ndarray
-        Responsibilities after the last reach.
-    """
-    starts, goals = reach_pairs(TargetParams() if targets is None else targets)
-    saved = ctrl.state
-    try:
-        ctrl.lam = np.asarray(lam, float).copy()
-        for a, g in zip(starts, goals):
-            ctrl.run_move(a, g, field=field, learn=bool(learn), gate=True, cue=cue)
-            ctrl.sig2 = saved.sig2.copy()
-        return ctrl.lam.copy()
-    finally:
-        ctrl.state = saved
-
-
-def _logit(lam):
-    lam = np.clip(np.asarray(lam, float), 1e-300, None)
-    return float(np.log(lam[0]) - np.log(lam[1]))
-
-
-def _from_logit(ell):
-    p = 1.0 / (1.0 + np.exp(-ell))
-    return np.array([p, 1.0 - p])
-
-
-def lambda_cycle_multiplier(ctrl, lam, field=None, cue=0.0, targets=None, tangent=None):
-    """``d logit P / d logit lam`` of the lambda cycle map (learning frozen, sigma^2 held)
-    by forward-mode AD through the controller's step (:class:`GatingTangent`).
-
-    Parameters
-    ----------
-    ctrl : Controller
-        Two modules; left unchanged.
-    lam : array-like
-        Responsibilities at the start of the cycle (on the simplex).
-    field : dict, optional
-        Field parameter values of the context.
-    cue : float
-        Context cue.
-    targets : TargetParams or array-like, optional
-        The cycle's reaches (:func:`lambda_cycle_map`).
-    tangent : GatingTangent, optional
-        A tangent of ``ctrl`` with one direction, to reuse.
-
-    Returns
-    -------
-    dict
-        ``multiplier`` (log-odds coordinates ``log(lam_1 / lam_2)``) and ``lambda_after``
-        (``P(lam)``, from the same steps).
-
-    Examples
-    --------
-    Two identical modules (same weights) give the same command for every lambda on the
-    simplex and the same errors; with the variances frozen the soft-max target is 1/2,
-    so (5.5)'s Euler step shrinks ``lambda_1 - 1/2`` by ``1 - dt / tau_lambda`` every
-    step: at ``lambda = (1/2, 1/2)`` the multiplier is that factor to the power of the
-    cycle's steps.
-
-    >>> import numpy as np
-    >>> from symmotor.analysis import cyclemap
-    >>> from symmotor.control.controller import Controller
-    >>> from symmotor.control.gating import Softmax
-    >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import empty_module
-    >>> rng = np.random.default_rng(0)
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    >>> mods[0].fd.W = 0.05 * rng.standard_normal(mods[0].fd.W.shape)
-    >>> mods[0].id.W = 0.01 * rng.standard_normal(mods[0].id.W.shape)
-    >>> mods[1].fd.W, mods[1].id.W = mods[0].fd.W.copy(), mods[0].id.W.copy()
-    >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
-    ...                   strategy=Softmax(tau_sigma=1e300),
-    ...                   move=MoveParams(duration=0.15, sim_time=0.15))
-    >>> goals = [[0.0, 0.45], [0.1, 0.35]]
-    >>> m = cyclemap.lambda_cycle_multiplier(ctrl, [0.5, 0.5], targets=goals)
-    >>> known = (1 - ctrl.move.dt / ctrl.strategy.params.tau_lambda) ** (2 * ctrl.move.n_steps)
-    >>> abs(m["multiplier"] - known) < 1e-12
-    True
-    """
-    if ctrl.n != 2:
-        raise ValueError(f"the lambda cycle map is defined here for 2 modules, got {ctrl.n}")
-    lam = check_finite("lam", lam).astype(float)
-    if np.any(lam < 0) or abs(lam.sum() - 1) > 1e-9:
-        raise ValueError(f"lam must lie on the simplex (>= 0, sum 1), got {lam.tolist()}")
-    tan = GatingTangent(ctrl, 1) if tangent is None else tangent
-    starts, goals = reach_pairs(TargetParams() if targets is None else targets)
-    hyper = ctrl.hyper(field, learn=False, gate=True, cue=cue)
-    z = np.asarray(ctrl.z, float)
-    p = lam[0] * lam[1]
-    Dlam, Dz = np.array([[p], [-p]]), np.zeros((z.size, 1))
-    for a, g in zip(starts, goals):
-        lam, _, z, Dlam, _, Dz = tan.reach(a, g, lam, ctrl.sig2, z, Dlam,
-                                           np.zeros((2, 1)), Dz, hyper)
-    mult = float(Dlam[0, 0] / lam[0] - Dlam[1, 0] / lam[1])
-    return {"multiplier": mult, "lambda_after": lam.tolist()}
-
-
-def step_study(fun, x, steps=(1e-2, 1e-3, 1e-4), rtol=0.1):
-    """Central-difference derivative of a scalar map at several steps, with an error
-    estimate and a smoothness verdict.
-
-    ``d(h) = (f(x + h) - f(x - h)) / (2 h)`` at each step. For a smooth map the error of
-    ``d(h)`` falls like ``h^2`` until rounding takes over, so neighbouring steps agree;
-    the estimate is the step whose value changes least to its neighbour, its error
-    estimate that change. A map that is not smooth at ``x`` (a kink, a switch, noise
-    above the differences) gives values that disagree at every step.
-
-    Parameters
-    ----------
-    fun : callable
-        ``fun(x) -> float``.
-    x : float
-        Point.
-    steps : sequence of float
-        Difference steps (at least 2, > 0), largest first.
-    rtol : float
-        Relative agreement (``|d(h_i) - d(h_j)| <= rtol max(|d|, 1e-2)``) of every pair
-        of steps for ``smooth``; 0.1 is the 10 % of the steps from 1e-2 to 1e-4.
-
-    Returns
-    -------
-    dict
-        ``steps``, ``values`` (``d(h)``), ``estimate``, ``error`` (its estimate),
-        ``spread`` (largest difference between any two values) and ``smooth``.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from symmotor.analysis.cyclemap import step_study
-    >>> r = step_study(np.sin, 0.3)
-    >>> bool(abs(r["estimate"] - np.cos(0.3)) < 1e-8), r["smooth"]
-    (True, True)
-    >>> step_study(lambda x: abs(x - 1e-3), 0.0)["smooth"]   # a kink inside the steps
-    False
-    """
-    steps = [float(h) for h in steps]
-    if len(steps) < 2 or not all(np.isfinite(h) and h > 0 for h in steps):
-        raise ValueError(f"steps must be two or more finite numbers > 0, got {steps}")
-    x = float(x)
-    vals = [float((fun(x + h) - fun(x - h)) / (2 * h)) for h in steps]
-    diffs = [abs(vals[i + 1] - vals[i]) for i in range(len(vals) - 1)]
-    i = int(np.argmin(diffs))
-    spread = float(max(vals) - min(vals))
-    scale = max(max(abs(v) for v in vals), 1e-2)
-    finite = all(np.isfinite(vals))
-    return {"steps": steps, "values": vals, "estimate": vals[i + 1], "error": diffs[i],
-            "spread": spread, "smooth": bool(finite and spread <= rtol * scale)}
-
-
-def _contraction(hist_logit, floor=1e-9):
-    """Ratio of successive corrections of an iteration, from its last two corrections
-    above ``floor`` (in the iterated coordinate); None with fewer than two."""
-    d = np.diff(np.asarray(hist_logit, float))
-    ok = [k for k in range(len(d)) if abs(d[k]) > floor]
-    pairs = [(ok[j], ok[j + 1]) for j in range(len(ok) - 1) if ok[j + 1] == ok[j] + 1]
-    if not pairs:
-        return None
-    a, b = pairs[-1]
-    return float(d[b] / d[a])
-
-
-def lambda_fixed_point(ctrl, field=None, cue=0.0, lam0=None, max_cycles=30, tol=1e-6,
-                       eps=1e-3, targets=None, learn=False):
-    """Fixed point of the lambda cycle map by iteration, and its multiplier.
-
-    The multiplier ``d logit P / d logit lam`` of the frozen-learning map (default) is
-    computed by forward-mode AD through the controller's step
-    (:func:`lambda_cycle_multiplier`), and cross-checked by a step study of central
-    differences at ``10 eps, eps, eps / 10`` (:func:`step_study`) and by the
-    iteration's own contraction, the ratio of its last two corrections in log-odds.
-    With ``learn=True`` (the regime of training: the modules learn within each cycle,
-    from the same weights every cycle; the plain controller, whose boundary layers make
-    the map only piecewise smooth) the multiplier is the step study's estimate. The
-    result is ``reliable`` when the iteration converged, the multiplier is exact (AD)
-    or the step study finds the map smooth with an error below 10 %, and the
-    contraction (where there is one) agrees with it.
-
-    Parameters
-    ----------
-    ctrl : Controller
-        Two modules; left unchanged.
-    field : dict, optional
-        Field parameter values of the context.
-    cue : float
-        Context cue.
-    lam0 : array-like, optional
-        Start (the controller's lambda by default).
-    max_cycles : int
-        Iteration limit.
+    value : callable
+        ``value(y) -> P(y)``.
+    jacobian : callable
+        ``jacobian(y, P(y)) -> dP/dy`` (the second argument lets forward differences
+        reuse the nominal value).
+    y : array-like
+        Start.
+    max_iter : int
+        Newton iterations.
     tol : float
-        Convergence tolerance on the log-odds.
-    eps : float
-        Middle central-difference step (log-odds) of the step study.
-    targets : TargetParams or array-like, optional
-        The cycle's reaches (:func:`lambda_cycle_map`).
-    learn : bool
-        Learning on during the cycles (:func:`lambda_cycle_map`).
+        Converged when ``max |P(y) - y| <= tol``.
+    max_step : float, optional
+        Largest entry of a step (unlimited by default).
+    halvings : int
+        Step halvings while ``P`` is not finite at the new point.
+    jacobian_at_solution : bool
+        Also compute the Jacobian at the converged point (its multipliers).
 
     Returns
     -------
-    dict
-        ``lambda`` (fixed point), ``multiplier`` (d logit P / d logit lam),
-        ``cycles``, ``converged``, ``history`` (lambda_1 per cycle), and
-        ``multiplier_method`` (``"ad"`` or ``"differences"``), ``multiplier_error``
-        (an error bound: the distance of the AD value to the step study's estimate
-        plus that estimate's error, or the step study's error), ``differences`` (the
-        step study), ``contraction`` (None if the iteration gave fewer than two
-        corrections above 1e-9), ``contraction_agrees`` (``|contraction - multiplier| <=
-        0.1 |multiplier| + 0.02``, None without a contraction), ``reliable``, ``learn``.
+    FixedPointSolve
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from symmotor.analysis.cyclemap import newton_fixed_point
+    >>> sol = newton_fixed_point(np.cos, lambda y, f: np.diag(-np.sin(y)), [1.0],
+    ...                          jacobian_at_solution=True)
+    >>> sol.converged, round(float(sol.y[0]), 12), round(float(sol.jacobian[0, 0]), 6)
+    (True, 0.739085133215, -0.673612)
     """
-    if ctrl.n != 2:
-        raise ValueError(f"the lambda cycle map is defined here for 2 modules, got {ctrl.n}")
-    lam = ctrl.lam.copy() if lam0 is None else np.asarray(lam0, float)
-    hist, converged = [float(lam[0])], False
-    logits = [_logit(lam)]
-    for k in range(max_cycles):
-        new = lambda_cycle_map(ctrl, lam, field, cue, targets, learn)
-        hist.append(float(new[0]))
-        logits.append(_logit(new))
-        done = abs(_logit(new) - _logit(lam)) < tol or abs(new[0] - lam[0]) < tol
-        lam = new
-        if done:
-            converged = True
-            break
-    ell = float(np.clip(_logit(lam), -30, 30))  # stay where differences are meaningful
-    fd = step_study(lambda e: _logit(lambda_cycle_map(ctrl, _from_logit(e), field, cue,
-                                                      targets, learn)),
-                    ell, steps=(10 * eps, eps, eps / 10))
-    if learn:
-        method, mult = "differences", fd["estimate"]
-        error = fd["error"]
-        exact_ok = fd["smooth"] and error <= 0.1 * max(abs(mult), 1e-2)
-    else:
-        method = "ad"
-        mult = lambda_cycle_multiplier(ctrl, _from_logit(ell), field, cue, targets)[
-            "multiplier"]
-        error = abs(mult - fd["estimate"]) + fd["error"]
-        exact_ok = True
-    contraction = _contraction(logits)
-    agrees = None if contraction is None else bool(
-        abs(contraction - mult) <= 0.1 * abs(mult) + 0.02)
-    return {"lambda": lam.tolist(), "multiplier": float(mult), "cycles": k + 1,
-            "converged": converged, "history": hist, "multiplier_method": method,
-            "multiplier_error": float(error), "differences": fd,
-            "contraction": contraction, "contraction_agrees": agrees,
-            "reliable": bool(converged and exact_ok and agrees is not False),
-            "learn": bool(learn)}
+    y = np.array(y, dtype=float).ravel()
+    n = y.size
+    f = np.asarray(value(y), float).ravel()
+    r = f - y
+    J, it = None, 0
+    for it in range(1, int(max_iter) + 1):
+        if not np.all(np.isfinite(r)):
+            return FixedPointSolve(y, float("inf"), it - 1, False, J)
+        if jacobian_at_solution:
+            J = np.asarray(jacobian(y, f), float)
+        if np.max(np.abs(r)) <= tol:
+            return FixedPointSolve(y, float(np.max(np.abs(r))), it, True, J)
+        if not jacobian_at_solution:
+            J = np.asarray(jacobian(y, f), float)
+        dy = np.linalg.lstsq(J - np.eye(n), -r, rcond=None)[0]
+        if max_step is not None:
+            dy *= min(1.0, max_step / max(np.max(np.abs(dy)), 1e-300))
+        for _ in range(int(halvings) + 1):
+            f_new = np.asarray(value(y + dy), float).ravel()
+            if np.all(np.isfinite(f_new)):
+                break
+            dy = dy / 2
+        else:
+            return FixedPointSolve(y, float("inf"), it, False, J)
+        y, f = y + dy, f_new
+        r = f - y
+    res = float(np.max(np.abs(r))) if np.all(np.isfinite(r)) else float("inf")
+    return FixedPointSolve(y, res, it, res <= tol, J)
+
+
+# The lambda map and its fixed points live in symmotor.analysis.lambdamap; importable here
+# too (not in __all__), where the sections and tests have imported them.
+from symmotor.analysis.lambdamap import (GatingTangent, _contraction, _from_logit,  # noqa: E402,F401
+                                         _logit, lambda_cycle_map, lambda_cycle_multiplier,
+                                         lambda_fixed_point, step_study)
