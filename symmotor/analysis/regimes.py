@@ -612,28 +612,27 @@ def gating_regimes(ctrl, parameter="b_c", p_range=(0.0, 60.0), scale=1.0, *, fie
 
     Examples
     --------
-    Two identical modules with the variances frozen have one regime, lambda = (1/2,
-    1/2), whatever the field: no fold, no hysteresis, every multiplier inside the unit
-    circle.
+    Two identical modules (same weights, same errors) have one regime, lambda = (1/2,
+    1/2), whatever the field: no fold, no hysteresis, and every branch found from either
+    module is that regime, stable.
 
     >>> import numpy as np
     >>> from symmotor.analysis.regimes import gating_regimes
     >>> from symmotor.control.controller import Controller
-    >>> from symmotor.control.gating import Softmax
     >>> from symmotor.model.params import MoveParams
     >>> from symmotor.recipes import empty_module
     >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
     >>> mods[0].fd.W = 0.05 * np.random.default_rng(0).standard_normal(mods[0].fd.W.shape)
     >>> mods[1].fd.W = mods[0].fd.W.copy()
     >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
-    ...                   strategy=Softmax(tau_sigma=1e300),
     ...                   move=MoveParams(duration=0.1, sim_time=0.1))
-    >>> reg = gating_regimes(ctrl, "b_c", (0.0, 20.0), scale=10.0, warm=40, grid=3,
-    ...                      goals=[[0.0, 0.45]], max_points=8)
+    >>> reg = gating_regimes(ctrl, "b_c", (0.0, 20.0), scale=10.0, warm=40, newton=15,
+    ...                      grid=3, goals=[[0.0, 0.45]], max_points=8)
     >>> s = reg.summary
-    >>> s["folds_b_c"], s["hysteresis"], len(s["branches"])
-    ([], False, 1)
-    >>> bool(np.allclose(s["branches"][0]["lambda"], 0.5, atol=1e-6))
+    >>> s["folds_b_c"], s["hysteresis"], s["errors"]
+    ([], False, [])
+    >>> all(np.allclose(b["lambda"], 0.5, atol=1e-6) and all(b["stable"])
+    ...     for b in s["branches"])
     True
     """
     lo, hi = (float(v) for v in p_range)

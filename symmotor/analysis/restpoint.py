@@ -311,7 +311,8 @@ def confirm_hopf(F, branch, hopf, T, scale=1.0):
     Examples
     --------
     The normal form ``z' = (mu + i) z`` (as a 4-state system, a second decaying pair):
-    the kicked oscillation grows at rate ``mu`` above the Hopf point at 0.
+    the kicked oscillation decays at rate ``mu`` below the Hopf point at 0 and grows
+    above it.
 
     >>> import casadi as ca
     >>> from symmotor.analysis.continuation import continue_equilibria
@@ -319,10 +320,10 @@ def confirm_hopf(F, branch, hopf, T, scale=1.0):
     >>> x, mu = ca.MX.sym("x", 4), ca.MX.sym("mu")
     >>> F = ca.Function("F", [x, mu], [ca.vertcat(mu * x[0] - x[1], x[0] + mu * x[1],
     ...                                           -x[2], -2 * x[3])])
-    >>> br = continue_equilibria(F, [0.0] * 4, -0.2, 0.2, step=0.1, max_step=0.1)
+    >>> br = continue_equilibria(F, [0.0] * 4, -0.15, 0.25, step=0.1, max_step=0.1)
     >>> c = confirm_hopf(F, br, br.special[0], T=30.0)
-    >>> c["confirmed"], round(c["above"]["measured_rate"], 2)
-    (True, 0.1)
+    >>> c["confirmed"], c["below"]["oscillation"], round(c["above"]["measured_rate"], 4)
+    (True, 'decays', 0.05)
     """
     i = hopf.index
     out = {"at": float(scale * hopf.p)}
