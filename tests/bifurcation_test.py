@@ -1,7 +1,8 @@
-"""The ``bifurcation`` section and its maps: the quick section's result contract, the
-learning-loop boundary against the bisection of the spectral radius, the rest point's Hopf
-frequency against the arm block of the coupled system, and the responsibility summary on
-an S-shaped branch with a closed form."""
+"""The ``bifurcation`` section and the library maps it calls
+(symmotor.analysis.restpoint, regimes, armlinear): the quick section's result contract,
+the learning-loop boundary against the bisection of the spectral radius, the rest point's
+Hopf frequency against the arm block of the coupled system, and the responsibility
+summary on an S-shaped branch with a closed form."""
 import json
 
 import casadi as ca
@@ -9,7 +10,10 @@ import numpy as np
 import pytest
 
 from symmotor.analysis import atrest
+from symmotor.analysis.armlinear import learning_loop_map
 from symmotor.analysis.continuation import continue_equilibria, continue_fixed_points
+from symmotor.analysis.regimes import GatingCycle, responsibility_regimes
+from symmotor.analysis.restpoint import confirm_hopf, rest_function, rest_start
 from symmotor.control.controller import Controller
 from symmotor.model.arm import Arm
 from symmotor.recipes import empty_module, home_loop_limit, sizes
@@ -69,7 +73,7 @@ def test_learning_limit_curve_passes_through_the_bisection_limit():
     """The loop's Neimark-Sacker curve in (b_c, alpha_id), from the map itself."""
     g2 = home_loop_limit(0.0).g_norm2
     q = Arm().ik(HOME)
-    P = bf.learning_loop_map(g2, posture_q=q)
+    P = learning_loop_map(g2, posture_q=q)
     xi, a = ca.SX.sym("xi", 6), ca.SX.sym("a")
     at_0 = ca.Function("P0", [xi, a], [P(xi, a, 0.0)])
     branch = continue_fixed_points(at_0, np.zeros(6), 0.1, 5.0)
@@ -106,8 +110,8 @@ def velocity_feedback_pair(c=0.2):
 
 def test_hopf_frequency_is_the_arm_block_eigenvalue_at_the_located_s():
     ctrl = velocity_feedback_pair()
-    F = bf.rest_function(ctrl)
-    branch = continue_equilibria(F, bf._rest_start(ctrl), 0.0, 1.0)
+    F = rest_function(ctrl)
+    branch = continue_equilibria(F, rest_start(ctrl), 0.0, 1.0)
     hopf = [sp for sp in branch.special if sp.kind == "hopf"]
     assert len(hopf) == 1 and 0.0 < hopf[0].p < 1.0
     s = hopf[0].p
@@ -129,13 +133,13 @@ def test_hopf_frequency_is_the_arm_block_eigenvalue_at_the_located_s():
 @pytest.mark.slow
 def test_hopf_point_is_confirmed_by_integration():
     ctrl = velocity_feedback_pair()
-    F = bf.rest_function(ctrl)
+    F = rest_function(ctrl)
     # Small steps: the neighbours of the Hopf point, where the kicked arm is integrated,
     # grow or decay slowly enough to stay in the linear range over T.
-    branch = continue_equilibria(F, bf._rest_start(ctrl), 0.0, 1.0, step=0.01,
+    branch = continue_equilibria(F, rest_start(ctrl), 0.0, 1.0, step=0.01,
                                  max_step=0.02)
     hopf = [sp for sp in branch.special if sp.kind == "hopf"][0]
-    conf = bf._confirm_hopf(F, branch, hopf, T=6.0)
+    conf = confirm_hopf(F, branch, hopf, T=6.0)
     assert conf["confirmed"]
     for side in ("below", "above"):
         assert conf[side]["measured_rate"] == pytest.approx(conf[side]["predicted_rate"],
@@ -154,7 +158,7 @@ def test_responsibility_regimes_on_an_s_shaped_branch():
     w = 2 / np.sqrt(27)
     assert np.allclose(sorted(folds), [a0 - w, a0 + w], atol=1e-8)
     grid = np.linspace(0, 60, 61)
-    reg = bf.responsibility_regimes([branch], grid, 2)
+    reg = responsibility_regimes([branch], grid, 2, scale=bf.B_UNIT)
     assert reg["hysteresis"]
     assert reg["folds_b_c"] == pytest.approx(sorted(bf.B_UNIT * np.array(folds)))
     lo, hi = bf.B_UNIT * (a0 - w), bf.B_UNIT * (a0 + w)
@@ -177,7 +181,7 @@ def test_gating_cycle_ad_jacobian_matches_central_differences(strategy):
         m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
         m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
     ctrl = Controller(mods, lam=[0.7, 0.3], sig2=[0.3, 0.72], strategy=strategy)
-    gc = bf.GatingCycle(ctrl)
+    gc = GatingCycle(ctrl, "b_c", bf.B_UNIT)
     assert gc.active_z == (strategy == "cued")
     y = gc.pack([0.7, 0.3], ctrl.sig2, ctrl.z)
     Ja, Jpa = gc.jacobian_ad(y, 1.0)

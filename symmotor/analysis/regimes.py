@@ -119,7 +119,8 @@ class GatingCycle:
                              f"plant; it has {names}")
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be finite and > 0, got {scale!r}")
-        self.ctrl = ctrl
+        self.ctrl, self.n_modules = ctrl, ctrl.n
+        self.sig2_0 = np.asarray(ctrl.sig2, float).copy()
         self.parameter, self.scale = parameter, float(scale)
         self.field = dict(field or {})
         self.cmap = CycleMap(ctrl, field=self.field, goals=goals, start=start, learn=False,
@@ -136,7 +137,7 @@ class GatingCycle:
     @property
     def coordinates(self):
         """The names of the coordinates, in words."""
-        lam = "log-odds of lambda" if self.ctrl.n == 2 else "log-ratios of lambda"
+        lam = "log-odds of lambda" if self.n_modules == 2 else "log-ratios of lambda"
         return f"{lam}, log sigma^2" + (", z" if self.active_z else "")
 
     def pack(self, lam, sig2, z=None):
@@ -165,7 +166,7 @@ class GatingCycle:
             Coordinates.
         """
         y = np.asarray(y, float)
-        N = self.ctrl.n
+        N = self.n_modules
         z = y[2 * N - 1:] if self.active_z else self.z0
         return softmax(np.r_[y[:N - 1], 0.0]), np.exp(y[N - 1:2 * N - 1]), z
 
@@ -213,7 +214,7 @@ class GatingCycle:
         p : float
             Parameter.
         """
-        N = self.ctrl.n
+        N = self.n_modules
         lam, sig2, z = self.unpack(y)
         n, nz = self.n, z.size
         k = n + 1
@@ -411,13 +412,13 @@ def _trace(gc, P, lo, hi, warm, newton, opts, eps, log):
     """Branches from each module made responsible at each end of ``[lo, hi]``, settled by
     ``warm`` cycles: a branch is traced from every candidate whose regime (end, module) no
     branch found so far contains."""
-    ctrl, N, scale = gc.ctrl, gc.ctrl.n, gc.scale
+    N, scale = gc.n_modules, gc.scale
     branches, errors, tried = [], [], set()
     for b in (lo, hi):
         for m in range(N):
             lam0 = np.full(N, eps)
             lam0[m] = 1 - (N - 1) * eps
-            y = gc.settle(gc.pack(lam0, ctrl.sig2, ctrl.z), b, warm)
+            y = gc.settle(gc.pack(lam0, gc.sig2_0, gc.z0), b, warm)
             module = int(np.argmax(gc.unpack(y)[0])) + 1
             if (b, module) in tried or any(
                     module in regimes for regimes in _stable_points(branches, [b], N, scale)):
@@ -469,7 +470,7 @@ def _hold(gc, branches, regimes, grid, cycles, offset, key):
              (hi + offset, low_regime, "above the upper fold", high_regime)]
     runs = []
     for b, module, where, expected in plan:
-        y = _regime_point(branches, inside, module, gc.ctrl.n, gc.scale)
+        y = _regime_point(branches, inside, module, gc.n_modules, gc.scale)
         if y is None:
             continue
         lam = gc.unpack(gc.settle(y, b, cycles))[0]
@@ -531,7 +532,7 @@ def gating_regimes(ctrl, parameter="b_c", p_range=(0.0, 60.0), scale=1.0, *, fie
                    cue=0.0, goals=None, start=None, warm=6, newton=4, grid=7,
                    hold_cycles=2, hold_offset=1.0, ramp=None, ramp_cycles=1, eps=0.02,
                    theta_min=1e-2, jacobian_tol=JACOBIAN_TOL, step=0.3, max_step=2.0,
-                   max_points=30, log=None):
+                   max_points=30, log=None, cycle=None):
     """The periodic regimes of the gating of a trained controller against a field
     parameter, continued over ``p_range``: folds, hysteresis and stability.
 
@@ -551,8 +552,9 @@ def gating_regimes(ctrl, parameter="b_c", p_range=(0.0, 60.0), scale=1.0, *, fie
 
     Parameters
     ----------
-    ctrl : Controller
-        Trained modules (left unchanged), any number, any strategy.
+    ctrl : Controller or None
+        Trained modules (left unchanged), any number, any strategy (None with ``cycle``
+        and no ``ramp``).
     parameter : str
         Field parameter (e.g. ``"b_c"``).
     p_range : (float, float)
@@ -591,6 +593,13 @@ def gating_regimes(ctrl, parameter="b_c", p_range=(0.0, 60.0), scale=1.0, *, fie
         branch).
     log : callable, optional
         ``log(message)`` for progress.
+    cycle : GatingCycle, optional
+        The map to use instead of the one of ``ctrl`` (any object with the interface of
+        :class:`GatingCycle`: ``n_modules``, ``sig2_0``, ``z0``, ``n``, ``scale``,
+        ``parameter``, ``active_z``, ``coordinates``, ``cycles``, ``pack``, ``unpack``,
+        ``settle``, ``function``, ``jacobian_ad``; e.g. a subclass for a plant that is not
+        a :class:`~symmotor.control.controller.Controller`'s). ``parameter``, ``scale``
+        and ``field`` are then the map's.
 
     Returns
     -------
@@ -639,8 +648,15 @@ def gating_regimes(ctrl, parameter="b_c", p_range=(0.0, 60.0), scale=1.0, *, fie
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
         raise ValueError(f"p_range must be two finite values, low < high; got {p_range}")
     log = log or (lambda message: None)
-    key, N = parameter, ctrl.n
-    gc = GatingCycle(ctrl, parameter, scale, field=field, cue=cue, goals=goals, start=start)
+    if cycle is None:
+        gc = GatingCycle(ctrl, parameter, scale, field=field, cue=cue, goals=goals,
+                         start=start)
+    else:
+        if ramp is not None and ctrl is None:
+            raise ValueError("a ramp simulates a controller: pass ctrl with ramp")
+        gc = cycle
+        parameter, scale = gc.parameter, gc.scale
+    key, N = parameter, gc.n_modules
     P = gc.function()
     opts = {"step": step, "max_step": max_step, "max_points": max_points, "tol": 1e-7,
             "max_newton": 10,
