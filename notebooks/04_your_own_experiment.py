@@ -104,3 +104,37 @@ ax.set_xlabel("time on the desired path [s]")
 ax.set_ylabel("largest Re of the loop [1/s]")
 ax.legend()
 plt.show()
+
+# %% [markdown]
+# ## Gating regimes against a field parameter of one's own
+#
+# With the weights frozen, the gating state over one cycle of the three reaches is a map
+# of the state and of a field parameter; its fixed points are the periodic regimes of the
+# responsibilities. `gating_regimes` continues them over a range of the user's own
+# parameter, here the midline spring's `k_mid` (in units of 10 N/m, the curl field held
+# at the context's `b_c`), from each module made responsible at each end, and reports
+# which module is responsible along a slow ramp up and down, the folds and whether there
+# is hysteresis. A few continuation points keep it to seconds.
+
+# %%
+from symmotor.analysis import gating_regimes
+from symmotor.model.trajectory import targets as target_positions
+
+reg = gating_regimes(ctrl, "k_mid", (0.0, 40.0), scale=10.0, field={"b_c": 30.0},
+                     goals=target_positions(three), start=three.center, warm=20, newton=12, grid=5,
+                     max_points=12)
+s = reg.summary
+print(f"{len(reg.branches)} branch(es); folds in k_mid:", s["folds_k_mid"], "hysteresis:",
+      s["hysteresis"], "slowest multiplier:", s["slowest_multiplier"])
+print("responsible module (ramp up) at k_mid =", s["responsible_module"]["k_mid"], ":",
+      s["responsible_module"]["module"])
+
+fig, ax = plt.subplots(figsize=(6, 3))
+for br, b in zip(reg.branches, s["branches"]):
+    lam1 = np.array(b["lambda"])[:, 0]
+    for idx, stable in br.runs():
+        ax.plot(np.array(b["k_mid"])[idx], lam1[idx], "-" if stable else "--", color="C0")
+ax.set_xlabel("k_mid [N/m]")
+ax.set_ylabel("lambda_1 at the cycle's start")
+ax.set_ylim(-0.02, 1.02)
+plt.show()
