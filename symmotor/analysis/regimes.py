@@ -33,7 +33,8 @@ import numpy as np
 from scipy.special import softmax
 
 from symmotor.analysis.continuation import continue_fixed_points, numeric_function
-from symmotor.analysis.cyclemap import CycleMap, newton_fixed_point
+from symmotor.analysis.cyclemap import CycleMap
+from symmotor.analysis.fixedpoint import newton_fixed_point
 from symmotor.analysis.lambdamap import GatingTangent, _alr_rows, alr_tangent
 from symmotor.util.parallel import thread_map
 
@@ -539,7 +540,7 @@ def gating_regimes(ctrl, parameter="b_c", p_range=(0.0, 60.0), scale=1.0, *, fie
     From each module made responsible (lambda = ``1 - (N - 1) eps`` for it, ``eps`` for
     the others) at each end of the range, the map of :class:`GatingCycle` is iterated
     ``warm`` cycles, its fixed point found by damped Newton
-    (:func:`~symmotor.analysis.cyclemap.newton_fixed_point`, steps of at most 5 log
+    (:func:`~symmotor.analysis.fixedpoint.newton_fixed_point`, steps of at most 5 log
     units, difference Jacobian) and continued to the other end
     (:func:`~symmotor.analysis.continuation.continue_fixed_points`, chord corrections,
     folds located to 1e-3 in arclength); a candidate whose regime a branch already holds
