@@ -63,9 +63,10 @@ class GatingCycle:
     ``(y, p)`` in which the field parameter ``parameter`` is ``scale p``.
 
     Each reach starts from rest at ``start`` and runs the controller's compiled 5 ms
-    steps with learning off and gating on (:meth:`CycleMap.gating
-    <symmotor.analysis.cyclemap.CycleMap.gating>`). Coordinates: ``y = [log(lambda_i /
-    lambda_N) (i < N), log sigma_i^2, z]``, smooth up to the simplex's edges; ``z`` is
+    steps with learning off and gating on
+    (:meth:`~symmotor.analysis.cyclemap.CycleMap.gating`). Coordinates: ``y =
+    [log(lambda_i / lambda_N) (i < N), log sigma_i^2, z]``, smooth up to the simplex's
+    edges; ``z`` is
     included only if it feeds back on lambda or sigma^2 (the consolidating usage integral
     only gates learning, which is frozen here, and grows without bound: it has no fixed
     point and is carried as a passive record).
