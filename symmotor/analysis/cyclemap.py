@@ -744,8 +744,8 @@ def periodic_cycle(cmap: CycleMap, y, blocks=("lambda", "sigma2"), warm=10, max_
                          {"lambda": np.array(lam)})
 
 
-# The lambda map and its fixed points live in symmotor.analysis.lambdamap; importable here
-# too (not in __all__), where the sections and tests have imported them.
+# The lambda map and its fixed points (symmotor.analysis.lambdamap), importable here as
+# well (not in __all__).
 from symmotor.analysis.lambdamap import (GatingTangent, _contraction, _from_logit,  # noqa: E402,F401
                                          _logit, lambda_cycle_map, lambda_cycle_multiplier,
                                          lambda_fixed_point, step_study)
