@@ -21,6 +21,7 @@ Usage
     rp = restpoint.rest_point_map(ctrl)                       # lambda = (1 - s, s)
     rp.hopf(), rp.summary()
     conf = restpoint.confirm_hopf(rp.function, rp.branch, rp.changing_hopf(), T=12.0)
+    summary, in_s, alone = restpoint.rest_point_maps(ctrl, "b_c", 60.0, 10.0)  # all of it
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ from symmotor.model.params import TargetParams
 from symmotor.model.simulate import make_integrator
 
 __all__ = ["rest_function", "rest_start", "RestPointMap", "rest_point_map",
-           "kicked_growth_rate", "confirm_hopf"]
+           "rest_point_maps", "kicked_growth_rate", "confirm_hopf"]
 
 
 def _home(home):
@@ -342,3 +343,86 @@ def confirm_hopf(F, branch, hopf, T, scale=1.0):
                             and all((out[k]["measured_rate"] < 0) == out[k]["stable"]
                                     for k in ("below", "above")))
     return out
+
+
+def rest_point_maps(ctrl, parameter="b_c", p_max=60.0, scale=10.0, confirm_t=12.0,
+                    field=None, home=None, label=None, **options):
+    """The rest point at home against the blend of two modules and against a field
+    parameter with each module alone, its Hopf points, and the first one where the rest
+    point changes stability confirmed by kicked nonlinear runs (:func:`confirm_hopf`; in
+    the blend if there is one, else in the field parameter).
+
+    Parameters
+    ----------
+    ctrl : Controller
+        Two modules (the blend ``lambda = (1 - s, s)``, s from 0 to 1).
+    parameter : str
+        The field parameter, continued from 0 to ``p_max`` with each module alone.
+    p_max : float
+        Its largest value.
+    scale : float
+        Its units in continuation.
+    confirm_t : float
+        Duration of each confirming run [s].
+    field : dict, optional
+        The other field parameters.
+    home : array-like, optional
+        Home hand position [m].
+    label : str, optional
+        The parameter's name in the confirmation's record (``parameter`` by default).
+    **options
+        Options of :func:`~symmotor.analysis.continuation.continue_equilibria`.
+
+    Returns
+    -------
+    summary : dict
+        ``hopf``, ``branch_s`` and ``hand_error_mm`` of the blend; ``<parameter>``:
+        per module (``module1``, ...) ``lambda``, ``hopf``, ``stable_at_0``,
+        ``stable_at_<p_max>`` and ``branch``; with a stability-changing Hopf point
+        ``confirmation`` (:func:`confirm_hopf` and ``parameter``), and, in the blend,
+        ``arm_block_at_hopf`` (:func:`symmotor.analysis.restspectrum.arm_block_spectrum`).
+    in_s : RestPointMap
+        The blend.
+    alone : dict
+        ``{i: RestPointMap}`` of module ``i`` (1-based) alone.
+
+    Examples
+    --------
+    >>> from symmotor.analysis.restpoint import rest_point_maps
+    >>> from symmotor.control.controller import Controller
+    >>> from symmotor.recipes import empty_module
+    >>> ctrl = Controller([empty_module(2, 2, name=str(i)) for i in range(2)])
+    >>> summary, in_s, alone = rest_point_maps(ctrl, p_max=20.0, max_step=0.5)
+    >>> summary["hopf"], sorted(summary["b_c"]), "confirmation" in summary
+    ([], ['module1', 'module2'], False)
+    """
+    from symmotor.analysis.restspectrum import arm_block_spectrum
+
+    in_s = rest_point_map(ctrl, (0.0, 1.0), field=field, home=home, **options)
+    res = {"hopf": in_s.hopf(), "branch_s": in_s.summary(),
+           "hand_error_mm": in_s.hand_error_mm.tolist()}
+    modules, alone = {}, {}
+    for i in range(ctrl.n):
+        lam = [1.0 if j == i else 0.0 for j in range(ctrl.n)]
+        rp = rest_point_map(ctrl, (0.0, p_max / scale), lam=lam, parameter=parameter,
+                            scale=scale, field=field, home=home, **options)
+        alone[i + 1] = rp
+        modules[f"module{i + 1}"] = {
+            "lambda": lam, "hopf": rp.hopf(), "stable_at_0": bool(rp.branch.stable[0]),
+            f"stable_at_{p_max:g}": bool(rp.branch.stable[-1]), "branch": rp.summary()}
+    res[parameter] = modules
+    source = ("s", in_s)
+    if in_s.changing_hopf() is None:
+        source = next(((f"{label or parameter}, module {i} alone", rp)
+                       for i, rp in alone.items() if rp.changing_hopf() is not None), source)
+    name, rp = source
+    hopf = rp.changing_hopf()
+    if hopf is not None:
+        conf = confirm_hopf(rp.function, rp.branch, hopf, confirm_t, rp.scale)
+        conf["parameter"] = name
+        res["confirmation"] = conf
+        if name == "s":  # the arm block of the coupled system at the located point
+            s = float(hopf.p)
+            res["arm_block_at_hopf"] = arm_block_spectrum(ctrl, [1 - s, s], field=field,
+                                                          home=home)
+    return res, in_s, alone

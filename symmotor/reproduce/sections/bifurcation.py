@@ -5,12 +5,12 @@ learning loop change with their parameters (pseudo-arclength continuation with
 Three maps, at the thesis's size (two modules, 4096-node forward and 729-node inverse
 nets; quick mode: 729-node forward nets and fewer points), each one library call:
 
-1. Home posture, learning frozen (:func:`symmotor.analysis.restpoint.rest_point_map`):
-   the rest point under the frozen blended command (5.8) continued in ``s``,
-   ``lambda = (1 - s, s)``, from the task-1 module alone to the task-2 module alone, and
-   in the curl gain ``b_c`` from 0 to 60 N s/m with each module alone. Hopf points and
-   their frequencies are located; one is confirmed by integrating the nonlinear arm on
-   both sides (:func:`symmotor.analysis.restpoint.confirm_hopf`).
+1. Home posture, learning frozen: the rest point under the frozen blended command (5.8)
+   continued in ``s``, ``lambda = (1 - s, s)``, from the task-1 module alone to the
+   task-2 module alone, and in the curl gain ``b_c`` from 0 to 60 N s/m with each module alone
+   (:func:`symmotor.analysis.restpoint.rest_point_maps`). Hopf points and their
+   frequencies are located; one is confirmed by integrating the nonlinear arm on both
+   sides.
 2. Responsibility versus field strength
    (:func:`symmotor.analysis.regimes.gating_regimes`): with the weights frozen at the
    trained ``task3_stable`` modules, the periodic regimes of the gating over one cycle of
@@ -29,10 +29,9 @@ import time
 
 import numpy as np
 
-from symmotor.analysis import atrest
 from symmotor.analysis.armlinear import learning_loop_boundary
 from symmotor.analysis.regimes import gating_regimes
-from symmotor.analysis.restpoint import confirm_hopf, rest_point_map
+from symmotor.analysis.restpoint import rest_point_maps
 from symmotor.model.arm import Arm
 from symmotor.model.params import TargetParams
 from symmotor.recipes import ALPHA, home_loop_limit, sizes
@@ -69,34 +68,9 @@ def _budget(ctx):
 
 def _home(pair, bud):
     """Map 1: the rest point in s and in b_c, Hopf points, one confirmed."""
-    opts = {"step": bud["home_step"], "max_step": bud["home_max_step"], "max_points": 400}
-    in_s = rest_point_map(pair, (0.0, 1.0), **opts)
-    res = {"hopf": in_s.hopf(), "branch_s": in_s.summary(),
-           "hand_error_mm": in_s.hand_error_mm.tolist()}
-    modules, alone = {}, {}
-    for i, lam in enumerate(([1.0, 0.0], [0.0, 1.0])):
-        rp = rest_point_map(pair, (0.0, B_MAX / B_UNIT), lam=lam, scale=B_UNIT, **opts)
-        alone[i + 1] = rp
-        modules[f"module{i + 1}"] = {
-            "lambda": lam, "hopf": rp.hopf(), "stable_at_0": bool(rp.branch.stable[0]),
-            "stable_at_60": bool(rp.branch.stable[-1]), "branch": rp.summary()}
-    res["b_c"] = modules
-    # Confirm the first Hopf point where the rest point changes stability (in s, else in
-    # b_c with a module alone).
-    source = ("s", in_s)
-    if in_s.changing_hopf() is None:
-        source = next(((f"b_c [N s/m], module {i} alone", rp) for i, rp in alone.items()
-                       if rp.changing_hopf() is not None), source)
-    name, rp = source
-    hopf = rp.changing_hopf()
-    if hopf is not None:
-        conf = confirm_hopf(rp.function, rp.branch, hopf, bud["confirm_t"], rp.scale)
-        conf["parameter"] = name
-        res["confirmation"] = conf
-        if name == "s":  # the arm block of the coupled system at the located point
-            s = float(hopf.p)
-            res["arm_block_at_hopf"] = atrest.arm_block_spectrum(pair, [1 - s, s])
-    return res, in_s, alone
+    return rest_point_maps(pair, "b_c", B_MAX, B_UNIT, bud["confirm_t"], label="b_c [N s/m]",
+                           step=bud["home_step"], max_step=bud["home_max_step"],
+                           max_points=400)
 
 
 def _style(stable):
