@@ -224,3 +224,23 @@ def test_gating_regimes_of_three_identical_modules_is_the_centre():
         gating_regimes(ctrl, "b_q", (0.0, 1.0))
     with pytest.raises(ValueError, match="low < high"):
         gating_regimes(ctrl, "b_c", (2.0, 1.0))
+
+
+def test_newton_fixed_point_limits_and_halves_its_steps():
+    from symmotor.analysis.fixedpoint import newton_fixed_point
+    P = lambda y: y / 2 + 1                    # noqa: E731  fixed point 2, dP/dy = 1/2
+    J = lambda y, f: np.array([[0.5]])         # noqa: E731
+    full = newton_fixed_point(P, J, [0.0], max_iter=5, tol=1e-12)
+    assert full.converged and full.iterations == 2 and full.y[0] == pytest.approx(2.0)
+    limited = newton_fixed_point(P, J, [0.0], max_iter=10, tol=1e-12, max_step=0.5)
+    assert limited.converged and limited.iterations == 5   # four steps of 0.5, then done
+    short = newton_fixed_point(P, J, [0.0], max_iter=2, tol=1e-12, max_step=0.5)
+    assert not short.converged and short.residual == pytest.approx(0.5)  # at y = 1
+    # Not finite beyond y = 1.2: the step from 0 to 2 is halved to 1; from there no step
+    Q = lambda y: np.where(y > 1.2, np.nan, y / 2 + 1)   # noqa: E731
+    halved = newton_fixed_point(Q, J, [0.0], max_iter=1, tol=1e-12, halvings=2)
+    assert halved.y[0] == 1.0 and not halved.converged
+    failed = newton_fixed_point(Q, J, [0.0], max_iter=3, tol=1e-12, halvings=1)
+    assert not failed.converged and failed.residual == float("inf")  # (1 and 0.5 fail)
+    with_jac = newton_fixed_point(P, J, [2.0], jacobian_at_solution=True)
+    assert with_jac.converged and with_jac.iterations == 1 and with_jac.jacobian[0, 0] == 0.5
