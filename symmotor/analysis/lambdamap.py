@@ -83,6 +83,12 @@ def alr_inverse(y):
     -------
     ndarray
         ``N`` responsibilities (sum 1).
+
+    Examples
+    --------
+    >>> from symmotor.analysis.lambdamap import alr_inverse
+    >>> alr_inverse([0.0]).tolist(), alr_inverse([0.0, 0.0]).round(12).tolist()
+    ([0.5, 0.5], [0.333333333333, 0.333333333333, 0.333333333333])
     """
     y = np.atleast_1d(np.asarray(y, float))
     if y.ndim != 1 or y.size < 1:
@@ -105,6 +111,19 @@ def alr_tangent(lam):
     Returns
     -------
     ndarray
+
+    Examples
+    --------
+    The columns are the derivatives of :func:`alr_inverse` (central differences agree):
+
+    >>> import numpy as np
+    >>> from symmotor.analysis.lambdamap import alr, alr_inverse, alr_tangent
+    >>> lam = np.array([0.5, 0.3, 0.2])
+    >>> y, h = alr(lam), 1e-6
+    >>> fd = np.column_stack([(alr_inverse(y + h * e) - alr_inverse(y - h * e)) / (2 * h)
+    ...                       for e in np.eye(2)])
+    >>> bool(np.allclose(alr_tangent(lam), fd, atol=1e-9))
+    True
     """
     lam = np.asarray(lam, float)
     n = lam.size

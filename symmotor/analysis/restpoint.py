@@ -129,6 +129,18 @@ def rest_start(ctrl, home=None):
         Supplies the arm.
     home : array-like, optional
         Home hand position [m] (the target centre).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from symmotor.analysis.restpoint import rest_start
+    >>> from symmotor.control.controller import Controller
+    >>> from symmotor.model.arm import Arm
+    >>> from symmotor.recipes import empty_module
+    >>> ctrl = Controller([empty_module(2, 2, name=str(i)) for i in range(2)])
+    >>> x0 = rest_start(ctrl)
+    >>> x0[2:].tolist(), np.round(np.asarray(Arm().fk(x0[:2])).ravel(), 12).tolist()
+    ([0.0, 0.0], [0.0, 0.35])
     """
     return np.r_[Arm(ctrl.arm_params).ik(_home(home)), 0.0, 0.0]
 
@@ -267,6 +279,18 @@ def kicked_growth_rate(F, x_eq, p, T, omega, kick=1e-4, dt=1e-3):
     -------
     tuple of float
         ``(rate, envelope at the fit's start, envelope at the end)``.
+
+    Examples
+    --------
+    A damped oscillator ``z' = (-0.1 + i) z`` (and a second, faster decaying pair):
+
+    >>> import casadi as ca
+    >>> from symmotor.analysis.restpoint import kicked_growth_rate
+    >>> x, p = ca.MX.sym("x", 4), ca.MX.sym("p")
+    >>> F = ca.Function("F", [x, p], [ca.vertcat(p * x[0] - x[1], x[0] + p * x[1],
+    ...                                           -x[2], -x[3])])
+    >>> round(kicked_growth_rate(F, [0.0] * 4, -0.1, 20.0, 1.0)[0], 3)
+    -0.1
     """
     x = ca.MX.sym("x", 4)
     times = np.arange(0.0, T + dt / 2, dt)
