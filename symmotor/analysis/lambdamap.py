@@ -169,10 +169,8 @@ class GatingTangent:
     >>> from symmotor.control.controller import Controller
     >>> from symmotor.control.gating import Softmax
     >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import empty_module
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    >>> mods[0].fd.W = 0.05 * np.random.default_rng(0).standard_normal(mods[0].fd.W.shape)
-    >>> mods[1].fd.W = mods[0].fd.W.copy()
+    >>> from symmotor.recipes import random_modules
+    >>> mods = random_modules(2, id_scale=0.0, same=True)   # two modules, one set of weights
     >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
     ...                   strategy=Softmax(tau_sigma=1e300),
     ...                   move=MoveParams(duration=0.1, sim_time=0.1))
@@ -548,11 +546,8 @@ def lambda_fixed_point(ctrl, field=None, cue=0.0, lam0=None, max_cycles=30, tol=
     >>> from symmotor.control.controller import Controller
     >>> from symmotor.control.gating import Softmax
     >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import empty_module
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(3)]
-    >>> mods[0].fd.W = 0.05 * np.random.default_rng(0).standard_normal(mods[0].fd.W.shape)
-    >>> for m in mods[1:]:
-    ...     m.fd.W = mods[0].fd.W.copy()
+    >>> from symmotor.recipes import random_modules
+    >>> mods = random_modules(3, id_scale=0.0, same=True)
     >>> ctrl = Controller(mods, lam=[0.5, 0.3, 0.2], sig2=[1.0, 1.0, 1.0],
     ...                   strategy=Softmax(tau_sigma=1e300),
     ...                   move=MoveParams(duration=0.15, sim_time=0.15))

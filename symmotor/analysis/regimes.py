@@ -99,10 +99,8 @@ class GatingCycle:
     >>> from symmotor.control.controller import Controller
     >>> from symmotor.control.gating import Softmax
     >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import empty_module
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    >>> mods[0].fd.W = 0.05 * np.random.default_rng(0).standard_normal(mods[0].fd.W.shape)
-    >>> mods[1].fd.W = mods[0].fd.W.copy()
+    >>> from symmotor.recipes import random_modules
+    >>> mods = random_modules(2, id_scale=0.0, same=True)   # two modules, one set of weights
     >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
     ...                   strategy=Softmax(tau_sigma=1e300),
     ...                   move=MoveParams(duration=0.15, sim_time=0.15))
@@ -631,10 +629,8 @@ def gating_regimes(ctrl, parameter="b_c", p_range=(0.0, 60.0), scale=1.0, *, fie
     >>> from symmotor.analysis.regimes import gating_regimes
     >>> from symmotor.control.controller import Controller
     >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import empty_module
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    >>> mods[0].fd.W = 0.05 * np.random.default_rng(0).standard_normal(mods[0].fd.W.shape)
-    >>> mods[1].fd.W = mods[0].fd.W.copy()
+    >>> from symmotor.recipes import random_modules
+    >>> mods = random_modules(2, id_scale=0.0, same=True)   # two modules, one set of weights
     >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
     ...                   move=MoveParams(duration=0.1, sim_time=0.1))
     >>> reg = gating_regimes(ctrl, "b_c", (0.0, 20.0), scale=10.0, warm=40, newton=15,
