@@ -380,12 +380,8 @@ def at_rest_equilibrium(problem: AtRestProblem, X0=None, lam0=None, tol=1e-12,
     >>> import numpy as np
     >>> from symmotor.analysis import atrest
     >>> from symmotor.control.controller import Controller
-    >>> from symmotor.recipes import empty_module
-    >>> rng = np.random.default_rng(0)
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    >>> for m in mods:
-    ...     m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
-    ...     m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
+    >>> from symmotor.recipes import random_modules
+    >>> mods = random_modules(2)   # seeded small random weights
     >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[0.3, 0.72])
     >>> problem = atrest.at_rest_problem(atrest.continuous_form(ctrl))
     >>> X, info = atrest.at_rest_equilibrium(problem, lam0=[0.5, 0.5])

@@ -696,13 +696,9 @@ def periodic_cycle(cmap: CycleMap, y, blocks=("lambda", "sigma2"), warm=10, max_
     >>> import numpy as np
     >>> from symmotor.analysis import atrest, cyclemap
     >>> from symmotor.control.controller import Controller
-    >>> from symmotor.recipes import empty_module
+    >>> from symmotor.recipes import random_modules
     >>> from symmotor.model.params import MoveParams
-    >>> rng = np.random.default_rng(0)
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    >>> for m in mods:
-    ...     m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
-    ...     m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
+    >>> mods = random_modules(2)   # seeded small random weights
     >>> ctrl = atrest.continuous_form(Controller(
     ...     mods, lam=[0.5, 0.5], sig2=[0.3, 0.72],
     ...     move=MoveParams(duration=0.15, sim_time=0.15)))

@@ -358,12 +358,8 @@ def lambda_cycle_multiplier(ctrl, lam, field=None, cue=0.0, targets=None, tangen
     >>> from symmotor.control.controller import Controller
     >>> from symmotor.control.gating import Softmax
     >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import empty_module
-    >>> rng = np.random.default_rng(0)
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    >>> mods[0].fd.W = 0.05 * rng.standard_normal(mods[0].fd.W.shape)
-    >>> mods[0].id.W = 0.01 * rng.standard_normal(mods[0].id.W.shape)
-    >>> mods[1].fd.W, mods[1].id.W = mods[0].fd.W.copy(), mods[0].id.W.copy()
+    >>> from symmotor.recipes import random_modules
+    >>> mods = random_modules(2, same=True)   # two modules, one set of weights
     >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
     ...                   strategy=Softmax(tau_sigma=1e300),
     ...                   move=MoveParams(duration=0.15, sim_time=0.15))

@@ -198,12 +198,8 @@ def low_rank_spectrum(problem: AtRestProblem, X, tol=None, arnoldi_k=0, n_null_c
     >>> import numpy as np
     >>> from symmotor.analysis import atrest
     >>> from symmotor.control.controller import Controller
-    >>> from symmotor.recipes import empty_module
-    >>> rng = np.random.default_rng(0)
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    >>> for m in mods:
-    ...     m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
-    ...     m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
+    >>> from symmotor.recipes import random_modules
+    >>> mods = random_modules(2)   # seeded small random weights
     >>> problem = atrest.at_rest_problem(atrest.continuous_form(
     ...     Controller(mods, lam=[0.5, 0.5], sig2=[0.3, 0.72])))
     >>> X, _ = atrest.at_rest_equilibrium(problem, lam0=[0.5, 0.5])
@@ -492,12 +488,8 @@ def at_rest_spectrum(ctrl: Controller, field=None, home=None, lam0=None, arnoldi
     Two small modules with random weights (trained ones behave alike):
 
     >>> from symmotor.control.controller import Controller
-    >>> from symmotor.recipes import empty_module
-    >>> rng = np.random.default_rng(0)
-    >>> mods = [empty_module(2, 2, name=str(i)) for i in range(2)]
-    >>> for m in mods:
-    ...     m.fd.W = 0.05 * rng.standard_normal(m.fd.W.shape)
-    ...     m.id.W = 0.01 * rng.standard_normal(m.id.W.shape)
+    >>> from symmotor.recipes import random_modules
+    >>> mods = random_modules(2)   # seeded small random weights
     >>> a = at_rest_spectrum(Controller(mods, lam=[0.5, 0.5], sig2=[0.3, 0.72]))
     >>> a.spectrum.n, sum(a.spectrum.counts.values())
     (520, 520)
