@@ -284,9 +284,9 @@ class ReachMonitor:
         a, b, t = _checked(ctrl, start, goal, times)
         p_field = np.asarray(ctrl.plant.values(**(field or {})), float).ravel()
         key = (id(ctrl), p_field.tobytes())
-        if key not in self._models:
-            self._models[key] = _ReachModel(ctrl, p_field)
-        rep = _report(self._models[key], ctrl, a, b, t, with_growth=False)
+        if key not in self._models:   # the controller is kept, so its id is not reused
+            self._models[key] = (ctrl, _ReachModel(ctrl, p_field))
+        rep = _report(self._models[key][1], ctrl, a, b, t, with_growth=False)
         if rep.max_re <= self.threshold:
             return None
         through = f"; through the {' and '.join(rep.destabilising)} path" \
