@@ -56,12 +56,13 @@ def ik_net(kp=None):
     return net.fit_lstsq(mesh, Arm().ik(mesh))
 
 
-def _controller(fd_nodes, id_nodes, move=None, params=None):
-    """Two empty modules sharing the work (lambda = [.5, .5], sigma^2 = [.3, .3]), so that
-    both learn at (nearly) every step: the kernel's boundary-layer skip saves little."""
-    mods = [empty_module(fd_nodes, id_nodes, name=str(i)) for i in range(2)]
+def _controller(fd_nodes, id_nodes, move=None, params=None, n=2):
+    """``n`` empty modules sharing the work (lambda = 1/n, sigma^2 = .3), so that all learn
+    at (nearly) every step: the kernel's boundary-layer skip saves little."""
+    mods = [empty_module(fd_nodes, id_nodes, name=str(i)) for i in range(n)]
     return Controller(mods, ik=ik_net(), params=params or ControllerParams(),
-                      strategy="softmax", move=move, lam=[0.5, 0.5], sig2=[0.30, 0.30])
+                      strategy="softmax", move=move, lam=np.full(n, 1.0 / n),
+                      sig2=np.full(n, 0.30))
 
 
 def _goals(n_moves):

@@ -3,14 +3,19 @@ the costs with the forward net's size, and a short report."""
 from __future__ import annotations
 
 import os
+import statistics
+import time
 
-from symmotor.model.params import MoveParams
-from symmotor.reproduce.bench.controller import _log, bench_controller
+import numpy as np
+
+from symmotor.kernel.build import jit_available
+from symmotor.model.params import MoveParams, TargetParams
+from symmotor.reproduce.bench.controller import _controller, _goals, _log, bench_controller
 from symmotor.reproduce.bench.gradient import distal_costs
 from symmotor.reproduce.bench.machine import _peak_rss_mb, machine_info
 from symmotor.reproduce.distal import distal_task1
 
-__all__ = ["cost_growth", "run_benchmark", "summary"]
+__all__ = ["cost_growth", "module_growth", "run_benchmark", "summary"]
 
 
 def cost_growth(fd_sizes=(3, 4, 5), id_nodes=3, moves=4, move=None, repeats=7):
@@ -57,6 +62,52 @@ def cost_growth(fd_sizes=(3, 4, 5), id_nodes=3, moves=4, move=None, repeats=7):
 
 
 
+def module_growth(counts=(2, 4, 8), fd_nodes=4, id_nodes=3, moves=4, move=None, repeats=5,
+                  b_c=40.0):
+    """The controller step's cost against the number of modules, in one run.
+
+    Parameters
+    ----------
+    counts : tuple of int
+        Numbers of modules (empty, sharing the work: lambda = 1/n).
+    fd_nodes, id_nodes : int
+        Centres per input of each module's forward and inverse nets.
+    moves : int
+        Reaches per timed run.
+    move : MoveParams, optional
+        Move timing.
+    repeats : int
+        Timed runs per count (the median is reported), after one untimed run.
+    b_c : float
+        Curl-field strength [N s/m].
+
+    Returns
+    -------
+    list of dict
+        Per count: ``modules``, ``us_per_step`` (wall) and ``cpu_us_per_step``, through
+        the fast kernel (the compiled move where no C compiler is found: ``jit``).
+    """
+    jit = "fast" if jit_available() else True
+    start, goals, rows = np.array(TargetParams().center), _goals(moves), []
+    for n in counts:
+        ctrl = _controller(fd_nodes, id_nodes, move=move, n=n)
+        init, steps = ctrl.state, moves * ctrl.move.n_steps
+        walls, cpus = [], []
+        for k in range(repeats + 1):
+            ctrl.state = init
+            t0, c0 = time.perf_counter(), time.process_time()
+            for g in goals:
+                ctrl.run_move(start, g, field={"b_c": b_c}, jit=jit)
+            if k:   # the first run compiles
+                walls.append(time.perf_counter() - t0)
+                cpus.append(time.process_time() - c0)
+        rows.append({"modules": n, "jit": jit,
+                     "us_per_step": 1e6 * statistics.median(walls) / steps,
+                     "cpu_us_per_step": 1e6 * statistics.median(cpus) / steps})
+        _log(f"modules {n}: {rows[-1]['cpu_us_per_step']:.2f} us/step CPU")
+    return rows
+
+
 def run_benchmark(quick=False, task1=False, out_dir="out"):
     """All figures of ``symmotor bench`` as one JSON-serialisable dict.
 
@@ -82,14 +133,16 @@ def run_benchmark(quick=False, task1=False, out_dir="out"):
     if quick:
         distal = distal_costs(2, 2, batch=16, naive_batch=2, repeats=2)
         growth = cost_growth((2,), 2, moves=1, move=move, repeats=1)
+        modules = module_growth((2, 3), 2, 2, moves=1, move=move, repeats=1)
     else:
         distal = distal_costs()
         growth = cost_growth()
+        modules = module_growth()
     details = ctl.pop("details")
     details["process_peak_rss_mb"] = _peak_rss_mb()  # incl. the explicit Jacobians
     machine["load_average_end"] = list(os.getloadavg())
     out = {"controller": ctl, "distal": distal, "machine": machine, "growth": growth,
-           "details": details, "quick": quick}
+           "modules": modules, "details": details, "quick": quick}
     if task1:
         n = 16 if quick else 650
         out["task1_distal"] = distal_task1(out_dir=out_dir, quick=quick, moves=n,
@@ -130,4 +183,7 @@ def summary(res):
                      f"{r['numpy_us_per_step']:.0f} us/step, grad/eval "
                      f"{r['grad_over_eval']:.2f}, explicit Jacobian "
                      f"{r['naive_jacobian_ms']:.2f} ms")
+    for r in res.get("modules", []):
+        lines.append(f"  {r['modules']:3d} modules: {r['cpu_us_per_step']:7.2f} us/step CPU "
+                     f"({r['us_per_step']:.2f} wall)")
     return "\n".join(lines)
