@@ -8,9 +8,11 @@ machine's speed, the fault lands inside the work that it is meant to interrupt.
 ``SYMMOTOR_SLOW`` in the tests' environment slows every event of these runs down.
 """
 import os
+import select
 import signal
 import subprocess
 import sys
+import time
 
 PREFIX = "symmotor-event: "
 PAUSED = " (paused)"
@@ -64,3 +66,25 @@ def start_paused(cmd, at, **popen):
     proc.wait(timeout=60)
     raise AssertionError(f"{cmd} ended (exit {proc.returncode}) before pausing at "
                          f"{sorted(waiting)}:\n{''.join(lines)}")
+
+
+def wait_gone(pids, timeout=60):
+    """Return once every process of ``pids`` has ended: each one's pidfd becomes readable
+    when it ends (an event of the kernel, not a polling delay); ``timeout`` [s] is a guard
+    against a hang, and the caller then checks what it expects (Linux only)."""
+    fds = []
+    for pid in pids:
+        try:
+            fds.append(os.pidfd_open(pid))
+        except ProcessLookupError:   # already gone
+            continue
+    try:
+        deadline, pending = time.monotonic() + timeout, list(fds)
+        while pending:
+            ready, _, _ = select.select(pending, [], [], max(deadline - time.monotonic(), 0))
+            if not ready:
+                return
+            pending = [fd for fd in pending if fd not in ready]
+    finally:
+        for fd in fds:
+            os.close(fd)

@@ -9,10 +9,9 @@ import random
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
-from tests.fault_points import events_of, start_paused, symmotor
+from tests.fault_points import events_of, start_paused, symmotor, wait_gone
 from symmotor.reproduce.compare import numeric_leaves
 
 SECTIONS = "openloop,ideal_responsibility"
@@ -98,9 +97,7 @@ def test_sigkill_during_side_by_side_sections_then_rerun(tmp_path, reference):
     victim, _ = start_paused(reproduce_cmd(out, jobs=2), points)  # both workers paused
     victim.send_signal(signal.SIGKILL)
     assert victim.wait(timeout=60) == -signal.SIGKILL
-    deadline = time.monotonic() + 60  # a guard: the workers die at once
-    while _processes_writing(out) and time.monotonic() < deadline:
-        time.sleep(0.1)
+    wait_gone(_processes_writing(out))   # the workers die with it
     assert _processes_writing(out) == []  # no worker outlives the killed run
     assert not (out / "results.json").exists(), points  # both were stopped inside
 
@@ -131,9 +128,7 @@ def test_a_worker_dies_with_its_parent(tmp_path):
     assert word == "armed" and _running(child)
     parent.kill()
     parent.wait()
-    deadline = time.monotonic() + 60  # a guard: the kernel kills the child at once
-    while _running(child) and time.monotonic() < deadline:
-        time.sleep(0.05)
+    wait_gone([child])   # the kernel kills it with its parent
     assert not _running(child)
 
 

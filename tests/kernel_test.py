@@ -10,7 +10,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
@@ -24,15 +23,13 @@ from tests.reference_controllers import CONFIGS, assert_same_runs, make
 pytestmark = pytest.mark.skipif(not jit_available(), reason="no C compiler")
 
 SCRIPT = textwrap.dedent("""
-    import sys, time
-    from pathlib import Path
+    import sys
     import casadi as ca
     from symmotor.kernel.build import compiled
-    scale, gate = float(sys.argv[1]), sys.argv[2]
-    if gate:  # wait, so that concurrent processes call compiled() together
-        Path(gate + "." + sys.argv[3]).touch()
-        while not Path(gate).exists():
-            time.sleep(0.005)
+    scale, gate = float(sys.argv[1]), sys.argv[2] == "gate"
+    if gate:  # say so, and wait for "go": concurrent processes call compiled() together
+        print("ready", file=sys.stderr, flush=True)
+        assert sys.stdin.readline() == "go\\n"
     x = ca.SX.sym("x", 3)
     f = ca.Function("cgtest", [x], [ca.sin(x) * scale])
     g = compiled(f, verbose=True)
@@ -47,7 +44,7 @@ def _env(cache, **extra):
 
 def compile_once(cache, scale, **env):
     """Compile and call ``sin(x) * scale`` in a fresh process; returns the process."""
-    return subprocess.run([sys.executable, "-c", SCRIPT, repr(scale), "", ""],
+    return subprocess.run([sys.executable, "-c", SCRIPT, repr(scale), ""],
                           env=_env(cache, **env), capture_output=True, text=True, timeout=120)
 
 
@@ -113,16 +110,16 @@ def test_library_without_checksum_is_rebuilt(tmp_path):
 
 @pytest.mark.slow
 def test_two_processes_compile_the_same_function_at_once(tmp_path):
-    cache, gate = tmp_path / "cache", tmp_path / "go"
-    procs = [subprocess.Popen([sys.executable, "-c", SCRIPT, "4.0", str(gate), str(i)],
-                              env=_env(cache), stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for i in range(2)]
-    deadline = time.monotonic() + 300   # a guard against a hang, never the verdict
-    while not all(Path(f"{gate}.{i}").exists() for i in range(2)):
-        assert all(p.poll() is None for p in procs) and time.monotonic() < deadline
-        time.sleep(0.01)
-    gate.touch()
-    outs = [p.communicate(timeout=120) for p in procs]
+    cache = tmp_path / "cache"
+    procs = [subprocess.Popen([sys.executable, "-c", SCRIPT, "4.0", "gate"],
+                              env=_env(cache), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    for p in procs:   # both have started and wait at the gate
+        assert p.stderr.readline() == "ready\n", p.stderr.read()
+    for p in procs:   # open the gate of both before either runs on
+        p.stdin.write("go\n")
+        p.stdin.flush()
+    outs = [p.communicate(timeout=300) for p in procs]
     for p, (out, err) in zip(procs, outs):
         check_ok(subprocess.CompletedProcess(p.args, p.returncode, out, err), 4.0)
     assert sum(err.count("compiled cgtest") for _, err in outs) == 1  # built once

@@ -1,6 +1,5 @@
 """Threads for independent compiled runs: the count, the order of results, errors."""
 import threading
-import time
 
 import pytest
 
@@ -21,16 +20,18 @@ def test_threads_follow_the_environment(monkeypatch):
 def test_thread_map_keeps_order_and_runs_side_by_side(monkeypatch):
     monkeypatch.setenv("SYMMOTOR_THREADS", "2")
     names, done = [], []
-    met = threading.Barrier(2, timeout=120)   # the timeout is a guard against a hang
+    met = threading.Barrier(2, timeout=120)   # the timeouts are guards against a hang
+    second_done = threading.Event()
 
     def meet(x):
         names.append(threading.current_thread().name)
         if x < 2:
             met.wait()                        # items 0 and 1 run at the same time
         if x == 0:
-            while 1 not in done:              # the first item finishes after the second
-                time.sleep(0.001)
+            assert second_done.wait(120)      # the first item finishes after the second
         done.append(x)
+        if x == 1:
+            second_done.set()
         return 10 * x
     assert parallel.thread_map(meet, range(3)) == [0, 10, 20]
     assert len(set(names)) == 2 and done.index(1) < done.index(0)

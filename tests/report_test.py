@@ -1,6 +1,7 @@
 """Tests of the reproduce results layer: merged, atomic, locked; failures recorded; options
 declared and validated; output files honour the umask."""
 import json
+import multiprocessing
 import os
 import subprocess
 import sys
@@ -196,13 +197,12 @@ def test_write_atomic_honours_the_umask(tmp_path, umask, mode):
 
 
 WRITER = textwrap.dedent("""
-    import sys, time
+    import sys
     from pathlib import Path
     from symmotor.reproduce.report import Section, run_sections
     out, tag, n = Path(sys.argv[1]), sys.argv[2], int(sys.argv[3])
-    (out.parent / f"ready_{tag}").touch()
-    while not (out.parent / "go").exists():
-        time.sleep(0.01)
+    print("ready", flush=True)
+    assert sys.stdin.readline() == "go\\n"   # both writers start together
     reg = {f"{tag}{i}": Section(f"{tag}{i}", lambda ctx: {"who": ctx.current}, "t", i)
            for i in range(n)}
     run_sections(list(reg), out, registry=reg)
@@ -213,10 +213,13 @@ WRITER = textwrap.dedent("""
 def test_concurrent_runs_on_one_folder_lose_nothing(tmp_path):
     out, n = tmp_path / "out", 25
     procs = [subprocess.Popen([sys.executable, "-c", WRITER, str(out), tag, str(n)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for tag in "xy"]
-    while not all((tmp_path / f"ready_{t}").exists() for t in "xy"):
-        assert all(p.poll() is None for p in procs), procs[0].stderr.read()
-    (tmp_path / "go").touch()
+    for p in procs:
+        assert p.stdout.readline() == "ready\n", p.stderr.read()
+    for p in procs:
+        p.stdin.write("go\n")
+        p.stdin.flush()
     for p in procs:
         assert p.wait(timeout=60) == 0, p.stderr.read()
     results, parts, md = load(out)
@@ -229,17 +232,14 @@ def test_concurrent_runs_on_one_folder_lose_nothing(tmp_path):
 
 
 # -- sections side by side (jobs > 1) ------------------------------------------------------
-def _together(value, folder, n):
-    """A section that returns only once ``n`` sections like it are running at once (each
-    leaves a file in ``folder``); it fails after a generous guard if they never are."""
+def _together(value, barrier=None):
+    """A section that, given a ``barrier`` (of the fork context, so that forked workers
+    share it), returns only once every party has reached it: the sections ran side by
+    side. Its timeout is a guard: a section that runs alone fails with
+    ``BrokenBarrierError``."""
     def run(ctx):
-        import time
-        (folder / ctx.current).touch()
-        deadline = time.monotonic() + 120
-        while len(list(folder.iterdir())) < n:
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"only {sorted(p.name for p in folder.iterdir())} ran")
-            time.sleep(0.01)
+        if barrier is not None:
+            barrier.wait()
         ctx.note(f"pid {os.getpid()}")
         return {"value": value, "pid": os.getpid()}
     return run
@@ -250,15 +250,13 @@ def _die(ctx):
 
 
 def test_jobs_run_sections_side_by_side_with_the_serial_results(tmp_path):
-    folder = tmp_path / "running"
-    folder.mkdir()
-    reg = registry(a=_together(1.0, folder, 3), b=_together(2.0, folder, 3),
-                   c=_together(3.0, folder, 3), d=_ok(4.0))
+    met = multiprocessing.get_context("fork").Barrier(3, timeout=120)
+    reg = registry(a=_together(1.0, met), b=_together(2.0, met), c=_together(3.0, met),
+                   d=_ok(4.0))
     both, text = run_sections(list(reg), tmp_path / "par", registry=reg, jobs=3)
     assert list(both) == ["a", "b", "c", "d"] and json.loads(text) == both  # a, b, c met
     serial, _ = run_sections(list(reg), tmp_path / "serial", registry=registry(
-        a=_together(1.0, folder, 3), b=_together(2.0, folder, 3),
-        c=_together(3.0, folder, 3), d=_ok(4.0)))   # the files are there: no waiting
+        a=_together(1.0), b=_together(2.0), c=_together(3.0), d=_ok(4.0)))
     assert [both[n]["value"] for n in reg] == [serial[n]["value"] for n in reg]
     assert len({both[n]["pid"] for n in "abc"}) == 3 and os.getpid() not in \
         {both[n]["pid"] for n in "abc"}
@@ -306,15 +304,10 @@ def test_jobs_start_a_section_after_the_sections_it_reuses(tmp_path):
     """``after``: b reuses what a trains, so the free slot takes c (registered later)
     first, and b starts only once a has finished: a ends only after c has started, and b
     finds a's result on disk when it starts."""
-    import time
-    flags = tmp_path / "flags"
-    flags.mkdir()
+    c_started = multiprocessing.get_context("fork").Event()   # shared by forked workers
 
     def a(ctx):
-        deadline = time.monotonic() + 120   # a guard, never the verdict
-        while not (flags / "c").exists() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        return {"saw_c": (flags / "c").exists()}
+        return {"saw_c": c_started.wait(120)}   # the timeout is a guard
 
     def b(ctx):
         done = json.loads((ctx.out / "results.json").read_text()) if (
@@ -322,7 +315,7 @@ def test_jobs_start_a_section_after_the_sections_it_reuses(tmp_path):
         return {"a_done": "a" in done}
 
     def c(ctx):
-        (flags / "c").touch()
+        c_started.set()
         return {}
     reg = {"a": Section("a", a, "A", 0), "b": Section("b", b, "B", 1, after=("a",)),
            "c": Section("c", c, "C", 2)}

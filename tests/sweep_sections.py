@@ -5,8 +5,10 @@ must be on their ``PYTHONPATH``; the tests import it as ``tests.sweep_sections``
 
 Each attempt leaves a marker ``started.<pid>.<ns>`` in the job's folder, so a test can
 tell which worker runs a job and how often it ran. With ``hold=S`` the first attempt of
-the job at seed 0 and scale S leaves ``holding.<pid>`` and waits until its worker is killed
-(a fault injected at an event, not after a delay); a later attempt runs through.
+the job at seed 0 and scale S writes ``<pid> <job folder>`` into the named pipe
+``$SWEEP_DEMO_HELD`` (the write completes when the test reads it) and waits until its
+worker is killed: a fault injected at an event, not after a delay. A later attempt runs
+through.
 """
 import math
 import os
@@ -26,10 +28,9 @@ def sweep_demo(ctx):
     (ctx.out / f"started.{os.getpid()}.{time.time_ns()}").touch()
     scale = float(ctx.options.get("sweep_demo.scale", 1))
     if first and ctx.seed == 0 and float(ctx.options.get("sweep_demo.hold", "nan")) == scale:
-        (ctx.out / f"holding.{os.getpid()}").touch()
-        deadline = time.monotonic() + 600   # a guard against a test that never kills
-        while time.monotonic() < deadline:
-            time.sleep(0.1)
+        with open(os.environ["SWEEP_DEMO_HELD"], "w") as fifo:   # blocks for the reader
+            fifo.write(f"{os.getpid()} {ctx.out}\n")
+        time.sleep(600)   # until the test kills this worker; a guard if it never does
         raise RuntimeError("held for 600 s and not killed")
     if float(ctx.options.get("sweep_demo.fail", 0)) == scale:
         raise RuntimeError(f"demo failure at scale {scale:g}")

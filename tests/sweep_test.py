@@ -291,10 +291,7 @@ def scheduler_and_workers(tmp_path, n=2):
                 [*dask, "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                  "--scheduler-file", str(sched_file)], stdout=log, stderr=subprocess.STDOUT,
                 env=_env()))
-            deadline = time.monotonic() + 300   # a guard against a hang
-            while not sched_file.exists() and time.monotonic() < deadline:
-                time.sleep(0.2)
-            assert sched_file.exists(), (tmp_path / "scheduler.log").read_text()
+            # The workers and the client wait for the scheduler file themselves.
             for i in range(n):
                 log = logs.enter_context(open(tmp_path / f"worker{i}.log", "w"))
                 procs.append(subprocess.Popen(
@@ -302,7 +299,7 @@ def scheduler_and_workers(tmp_path, n=2):
                      "--host", "127.0.0.1", "--no-dashboard"], stdout=log,
                     stderr=subprocess.STDOUT, env=_env()))
             from dask.distributed import Client
-            with Client(scheduler_file=str(sched_file), timeout="30s") as client:
+            with Client(scheduler_file=str(sched_file), timeout="300s") as client:
                 client.wait_for_workers(n, timeout=90)
                 address = client.scheduler.address
             yield address, sched_file
@@ -358,21 +355,20 @@ def test_a_killed_worker_has_its_job_rerun(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(HERE))
     plan = sweep.parse_sweep("sweep_demo", "0-1", ["sweep_demo.scale=1,2"],
                              {"sweep_demo.hold": "2"}, imports=["sweep_sections"])
-    out = tmp_path / "sw"
+    out, held = tmp_path / "sw", tmp_path / "held"
+    os.mkfifo(held)
+    monkeypatch.setenv("SWEEP_DEMO_HELD", str(held))   # the workers inherit it
     killed = {}
 
     def killer(client):
-        """Kill the worker that holds a job (it waits inside the job until killed)."""
+        """Kill the worker that holds a job: it says so through the pipe, then waits
+        inside the job until killed."""
         pids = set(client.run(os.getpid).values())
-        deadline = time.monotonic() + 300   # a guard: the job is held until killed
-        while time.monotonic() < deadline:
-            for mark in (out / "jobs").glob("*/holding.*") if (out / "jobs").exists() else ():
-                pid = int(mark.name.split(".")[1])
-                if pid in pids:   # else: checked below, as nothing was killed
-                    os.kill(pid, signal.SIGKILL)
-                    killed.update(pid=pid, job=mark.parent)
-                return
-            time.sleep(0.05)
+        with open(held) as fifo:   # blocks until the held job writes
+            pid, job = fifo.read().split()
+        if int(pid) in pids:   # else: checked below, as nothing was killed
+            os.kill(int(pid), signal.SIGKILL)
+            killed.update(pid=int(pid), job=Path(job))
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None, host="127.0.0.1") as cluster, \
