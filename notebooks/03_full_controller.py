@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from symmotor.analysis import atrest, cyclemap
+from symmotor.analysis import atrest, cyclemap, restspectrum
 from symmotor.control.controller import Controller
 from symmotor.control.coupled import StateLayout
 from symmotor.util.plotting import plt
@@ -89,9 +89,9 @@ print("|v1 - v2| =", np.linalg.norm(X[b["v1"]] - X[b["v2"]]))
 # check it against the dense Jacobian.
 
 # %%
-lr = atrest.low_rank_spectrum(problem, X)
-dense = atrest.dense_spectrum(problem, X, tol=lr.tol)
-nc = atrest.neutral_count(layout)
+lr = restspectrum.low_rank_spectrum(problem, X)
+dense = restspectrum.dense_spectrum(problem, X, tol=lr.tol)
+nc = restspectrum.neutral_count(layout)
 print("low rank:", lr.counts, " dense:", dense.counts)
 print("analytic structural zeros n - m =", nc["total"], "+ zeros of S:",
       lr.neutral_blocks["reduced"])
@@ -121,11 +121,11 @@ plt.show()
 
 # %%
 on = atrest.at_rest_problem(atrest.continuous_form(pair, boundary_layers=True))
-res = atrest.boundary_layer_spectrum(on, X)
+res = restspectrum.boundary_layer_spectrum(on, X)
 print("weight rows of A d:", res["weight_row_norm"], "; neutral:", res["counts"]["neutral"],
       "of", layout.size)
 print("arm alone, learning frozen, lambda = [1, 0]:",
-      atrest.arm_block_spectrum(pair, [1.0, 0.0])["eigenvalues"])
+      restspectrum.arm_block_spectrum(pair, [1.0, 0.0])["eigenvalues"])
 
 # %% [markdown]
 # ## Along motion: one cycle of the 8 centre-out reaches

@@ -22,10 +22,11 @@ The layers, each importing only the ones before it:
 The names most experiments need are exported here; see "Your own experiment" in the
 README for a whole run.
 """
-from symmotor.analysis.atrest import AtRestAnalysis, at_rest_spectrum
+from symmotor.analysis.restspectrum import AtRestAnalysis, at_rest_spectrum
 from symmotor.analysis.continuation import (continue_equilibria, continue_fixed_points,
                                             continue_special_point)
-from symmotor.analysis.cyclemap import CycleMap, cycle_spectrum, lambda_fixed_point
+from symmotor.analysis.cyclemap import CycleMap, cycle_spectrum
+from symmotor.analysis.lambdamap import lambda_fixed_point
 from symmotor.analysis.reach import ReachMonitor, reach_stability
 from symmotor.analysis.stability import eigen_report, find_equilibrium, jacobian
 from symmotor.control.controller import Controller, ControllerParams, Module

@@ -3,7 +3,7 @@ coordinates, one-line errors where a state has no equilibrium, lambda on the sim
 import numpy as np
 import pytest
 
-from symmotor.analysis import atrest
+from symmotor.analysis import atrest, restspectrum
 from symmotor.analysis.stability import EquilibriumError
 from symmotor.recipes import random_pair
 
@@ -20,7 +20,7 @@ def on_simplex(lam):
 @pytest.mark.parametrize("strategy", ["consolidating", "pooled"])
 def test_accumulating_state_raises_one_line(strategy):
     with pytest.raises(EquilibriumError) as exc:
-        atrest.at_rest_spectrum(make(strategy))
+        restspectrum.at_rest_spectrum(make(strategy))
     msg = str(exc.value)
     assert "\n" not in msg
     assert f"the {strategy} strategy's state z[0, 1] has no equilibrium at rest" in msg
@@ -30,7 +30,7 @@ def test_accumulating_state_raises_one_line(strategy):
 @pytest.mark.parametrize("strategy", ["bayes", "consolidating", "pooled"])
 def test_own_error_variances_raise_one_line(strategy):
     with pytest.raises(EquilibriumError) as exc:
-        atrest.at_rest_spectrum(make(strategy), freeze=("z",))
+        restspectrum.at_rest_spectrum(make(strategy), freeze=("z",))
     msg = str(exc.value)
     assert "\n" not in msg and msg.startswith("sigma2 has no positive equilibrium")
     assert strategy in msg
@@ -39,7 +39,7 @@ def test_own_error_variances_raise_one_line(strategy):
 @pytest.mark.parametrize("strategy", ["softmax", "bayes", "consolidating", "pooled"])
 def test_frozen_variances_and_usage(strategy):
     ctrl = make(strategy)
-    a = atrest.at_rest_spectrum(ctrl, freeze=("sigma2", "z"))
+    a = restspectrum.at_rest_spectrum(ctrl, freeze=("sigma2", "z"))
     eq = a.equilibrium
     assert eq.residual < 1e-9 and on_simplex(eq.lam)
     assert eq.sig2 == ctrl.sig2.tolist()
@@ -55,9 +55,9 @@ def test_split_is_the_trained_one_only_when_held():
     # With sigma^2 free, (8.9) makes every module's normalised error 1 / alpha, so the
     # equilibrium lambda is uniform whatever the controller's lambda was.
     ctrl = make("softmax", lam=(0.9, 0.1))
-    free = atrest.at_rest_spectrum(ctrl).equilibrium
+    free = restspectrum.at_rest_spectrum(ctrl).equilibrium
     assert free.lam == [0.5, 0.5]
-    held = atrest.at_rest_spectrum(ctrl, freeze={"lambda": [0.9, 0.1], "sigma2": [0.3, 0.72]})
+    held = restspectrum.at_rest_spectrum(ctrl, freeze={"lambda": [0.9, 0.1], "sigma2": [0.3, 0.72]})
     np.testing.assert_array_equal(held.equilibrium.lam, [0.9, 0.1])
     np.testing.assert_array_equal(held.equilibrium.sig2, [0.3, 0.72])
     assert held.equilibrium.residual < 1e-9
@@ -66,11 +66,11 @@ def test_split_is_the_trained_one_only_when_held():
 def test_frozen_lambda_off_the_simplex_is_refused():
     with pytest.raises(EquilibriumError, match=r"frozen lambda = \[1.041, -0.041\] is off "
                                                r"the simplex"):
-        atrest.at_rest_spectrum(make(), freeze={"lambda": [1.041, -0.041], "sigma2": None})
+        restspectrum.at_rest_spectrum(make(), freeze={"lambda": [1.041, -0.041], "sigma2": None})
     with pytest.raises(ValueError, match="unknown block"):
-        atrest.at_rest_spectrum(make(), freeze=("arm",))
+        restspectrum.at_rest_spectrum(make(), freeze=("arm",))
     with pytest.raises(ValueError, match="has 3 numbers"):
-        atrest.at_rest_spectrum(make(), freeze={"sigma2": [1.0, 2.0, 3.0]})
+        restspectrum.at_rest_spectrum(make(), freeze={"sigma2": [1.0, 2.0, 3.0]})
 
 
 @pytest.mark.parametrize("sig2", [(0.3, 0.72), (0.1, 0.72), (0.72, 0.05)])
@@ -78,7 +78,7 @@ def test_solved_lambda_stays_on_the_simplex(sig2):
     # Held variances far apart put the equilibrium near an edge, where a linear Newton
     # step in lambda leaves the simplex; the log-odds cannot.
     for strategy in ("softmax", "bayes"):
-        eq = atrest.at_rest_spectrum(make(strategy, sig2=sig2),
+        eq = restspectrum.at_rest_spectrum(make(strategy, sig2=sig2),
                                      freeze=("sigma2",)).equilibrium
         assert eq.residual < 1e-9 and on_simplex(eq.lam), (strategy, eq)
 

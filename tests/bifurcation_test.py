@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from symmotor.analysis import atrest
+from symmotor.analysis import restspectrum
 from symmotor.analysis.armlinear import learning_loop_map
 from symmotor.analysis.continuation import continue_equilibria, continue_fixed_points
 from symmotor.analysis.regimes import GatingCycle, responsibility_regimes
@@ -117,7 +117,7 @@ def test_hopf_frequency_is_the_arm_block_eigenvalue_at_the_located_s():
     s = hopf[0].p
     assert branch.stable[0] and not branch.stable[-1]
     # The coupled system's own route: every block but the arm frozen.
-    ab = atrest.arm_block_spectrum(ctrl, [1 - s, s])
+    ab = restspectrum.arm_block_spectrum(ctrl, [1 - s, s])
     ev = np.array([complex(*z) for z in ab["eigenvalues"]])
     crit = ev[np.argmin(np.abs(ev.real))]
     assert abs(crit.real) < 1e-6

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from tests.derivcheck import check_derivatives
-from symmotor.analysis import atrest, cyclemap
+from symmotor.analysis import atrest, cyclemap, restspectrum
 from symmotor.model.params import MoveParams
 from symmotor.recipes import random_pair
 from symmotor.kernel.build import jit_available
@@ -48,11 +48,11 @@ def test_at_rest_equilibrium_conditions(at_rest):
 @pytest.mark.slow
 def test_low_rank_spectrum_equals_dense_and_analytic_neutral_count(at_rest):
     pb, X, _ = at_rest
-    lr = atrest.low_rank_spectrum(pb, X, arnoldi_k=4)
-    nc = atrest.neutral_count(pb.layout)
+    lr = restspectrum.low_rank_spectrum(pb, X, arnoldi_k=4)
+    nc = restspectrum.neutral_count(pb.layout)
     assert lr.n == pb.layout.size == 520 and lr.m == nc["m"] == 14
     assert nc["total"] == 2 * 2 * 64 - 2 + 2 * (2 * 64 - 2)
-    dense = atrest.dense_spectrum(pb, X, tol=lr.tol)
+    dense = restspectrum.dense_spectrum(pb, X, tol=lr.tol)
     assert dense.counts == lr.counts
     assert lr.counts["neutral"] == nc["total"] + lr.neutral_blocks["reduced"]
     big = dense.eigenvalues[np.abs(dense.eigenvalues) > 1e3 * lr.tol]
@@ -63,7 +63,7 @@ def test_low_rank_spectrum_equals_dense_and_analytic_neutral_count(at_rest):
     assert lr.checks["null_residual"] < 1e-13
     assert lr.checks["arnoldi_vs_reduced"] < 1e-8
     assert lr.checks["arnoldi_converged"] and lr.checks["arnoldi_residual"] < 1e-8
-    again = atrest.low_rank_spectrum(pb, X, arnoldi_k=4)  # seeded: the same digits
+    again = restspectrum.low_rank_spectrum(pb, X, arnoldi_k=4)  # seeded: the same digits
     assert again.checks["arnoldi"] == lr.checks["arnoldi"]
     # The structural zeros live in the weight blocks, as counted analytically.
     nb = dense.block_shares("neutral")
@@ -74,7 +74,7 @@ def test_low_rank_spectrum_equals_dense_and_analytic_neutral_count(at_rest):
 def test_boundary_layers_on_make_every_weight_row_vanish(at_rest, pair):
     pb, X, _ = at_rest
     on = atrest.at_rest_problem(atrest.continuous_form(pair, boundary_layers=True))
-    res = atrest.boundary_layer_spectrum(on, X)
+    res = restspectrum.boundary_layer_spectrum(on, X)
     assert res["weight_row_norm"] == 0.0
     assert res["counts"]["neutral"] >= res["n_weight_zeros"] == 4 * 128
 

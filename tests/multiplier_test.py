@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import symmotor as sm
-from symmotor.analysis import cyclemap
+from symmotor.analysis import lambdamap
 from symmotor.control.gating import Bayes, Pooled, Softmax
 from symmotor.model.params import MoveParams
 from symmotor.recipes import random_pair
@@ -35,7 +35,7 @@ def test_multiplier_matches_closed_form(lam1):
     # d logit' / d logit = r^K lambda_1 lambda_2 / (lambda_1' lambda_2').
     ctrl = twins(Softmax(tau_sigma=1e300))
     lam = np.array([lam1, 1 - lam1])
-    out = cyclemap.lambda_cycle_multiplier(ctrl, lam, targets=GOALS)
+    out = lambdamap.lambda_cycle_multiplier(ctrl, lam, targets=GOALS)
     r = (1 - ctrl.move.dt / ctrl.strategy.params.tau_lambda) ** (len(GOALS)
                                                                  * ctrl.move.n_steps)
     after = 0.5 + r * (lam1 - 0.5)
@@ -44,7 +44,7 @@ def test_multiplier_matches_closed_form(lam1):
     assert abs(out["multiplier"] - known) < 1e-6 * max(1.0, abs(known))
     assert abs(out["multiplier"] - known) < 1e-10   # what AD actually gives
     # The values of the tangent's own steps are the compiled kernel's map.
-    np.testing.assert_allclose(cyclemap.lambda_cycle_map(ctrl, lam, targets=GOALS),
+    np.testing.assert_allclose(lambdamap.lambda_cycle_map(ctrl, lam, targets=GOALS),
                                out["lambda_after"], rtol=0, atol=1e-10)
 
 
@@ -54,32 +54,32 @@ def test_multiplier_matches_differences(strategy):
     # steps, both O(h^2)), and the map's value against the kernel's.
     ctrl = different(strategy=strategy)
     lam = np.array([0.7, 0.3])
-    out = cyclemap.lambda_cycle_multiplier(ctrl, lam, targets=GOALS)
+    out = lambdamap.lambda_cycle_multiplier(ctrl, lam, targets=GOALS)
     ell = np.log(lam[0] / lam[1])
-    f = lambda e: cyclemap._logit(cyclemap.lambda_cycle_map(  # noqa: E731
-        ctrl, cyclemap._from_logit(e), targets=GOALS))
+    f = lambda e: lambdamap._logit(lambdamap.lambda_cycle_map(  # noqa: E731
+        ctrl, lambdamap._from_logit(e), targets=GOALS))
     for h in (1e-3, 1e-4):
         fd = (f(ell + h) - f(ell - h)) / (2 * h)
         assert abs(out["multiplier"] - fd) < 1e-5 * max(1.0, abs(fd)), (h, fd, out)
     assert abs(out["multiplier"]) > 1e-3   # not a trivially zero derivative
-    np.testing.assert_allclose(cyclemap.lambda_cycle_map(ctrl, lam, targets=GOALS),
+    np.testing.assert_allclose(lambdamap.lambda_cycle_map(ctrl, lam, targets=GOALS),
                                out["lambda_after"], rtol=0, atol=1e-9)
 
 
 def test_step_study_flags_a_kink_and_finds_a_smooth_derivative():
-    smooth = cyclemap.step_study(np.exp, 0.2)
+    smooth = lambdamap.step_study(np.exp, 0.2)
     assert smooth["smooth"] and abs(smooth["estimate"] - np.exp(0.2)) < 1e-8
     assert smooth["error"] < 1e-6
-    kink = cyclemap.step_study(lambda x: abs(x - 2e-3), 0.0)
+    kink = lambdamap.step_study(lambda x: abs(x - 2e-3), 0.0)
     assert not kink["smooth"] and kink["spread"] > 0.5
     with pytest.raises(ValueError, match="steps"):
-        cyclemap.step_study(np.exp, 0.0, steps=(1e-3,))
+        lambdamap.step_study(np.exp, 0.0, steps=(1e-3,))
 
 
 def test_contraction_of_a_geometric_iteration():
     hist = [3.0 + 2.0 * 0.3 ** k for k in range(8)]
-    assert abs(cyclemap._contraction(hist) - 0.3) < 1e-9
-    assert cyclemap._contraction([1.0, 1.0, 1.0]) is None
+    assert abs(lambdamap._contraction(hist) - 0.3) < 1e-9
+    assert lambdamap._contraction([1.0, 1.0, 1.0]) is None
 
 
 @pytest.fixture(scope="module")

@@ -46,12 +46,14 @@ Usage
    the state blocks (``arnoldi_k > 0`` adds a seeded Arnoldi cross-check), and the
    analytic count of structural zeros::
 
-       spec = atrest.low_rank_spectrum(problem, X, arnoldi_k=4)
-       spec.counts, spec.lambda_modes(), atrest.neutral_count(problem.layout)
+       from symmotor.analysis import restspectrum
+       spec = restspectrum.low_rank_spectrum(problem, X, arnoldi_k=4)
+       spec.counts, spec.lambda_modes(), restspectrum.neutral_count(problem.layout)
 
-4. Checks and variants: the dense Jacobian at small sizes (:func:`dense_spectrum`), the
-   boundary layers on (:func:`~symmotor.analysis.restspectrum.boundary_layer_spectrum`), the arm alone under the frozen
-   blended command (:func:`arm_block_spectrum`).
+4. Checks and variants (all in :mod:`symmotor.analysis.restspectrum`): the dense Jacobian
+   at small sizes (``dense_spectrum``), the boundary layers on
+   (``boundary_layer_spectrum``), the arm alone under the frozen blended command
+   (``arm_block_spectrum``).
 """
 from __future__ import annotations
 
@@ -68,18 +70,6 @@ from symmotor.model.params import TargetParams, check_finite
 
 __all__ = ["continuous_form", "AtRestProblem", "at_rest_problem", "observation_function",
            "EquilibriumInfo", "at_rest_equilibrium"]
-
-#: Names defined in :mod:`symmotor.analysis.restspectrum`, importable here as well.
-_SPECTRA = ("at_rest_spectrum", "AtRestAnalysis", "neutral_count", "LowRankSpectrum",
-            "low_rank_spectrum", "dense_spectrum", "boundary_layer_spectrum",
-            "arm_block_spectrum")
-
-
-def __getattr__(name):
-    if name in _SPECTRA:
-        from symmotor.analysis import restspectrum
-        return getattr(restspectrum, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # --------------------------------------------------------------------------- set-up

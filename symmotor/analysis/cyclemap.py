@@ -738,10 +738,3 @@ def periodic_cycle(cmap: CycleMap, y, blocks=("lambda", "sigma2"), warm=10, max_
     shares, _ = st.eigenvector_shares(V, "coordinates")
     return PeriodicCycle(y, tuple(blocks), mu.astype(complex), J, shares, rmax, it,
                          {"lambda": np.array(lam)})
-
-
-# The lambda map and its fixed points (symmotor.analysis.lambdamap), importable here as
-# well (not in __all__).
-from symmotor.analysis.lambdamap import (GatingTangent, _contraction, _from_logit,  # noqa: E402,F401
-                                         _logit, lambda_cycle_map, lambda_cycle_multiplier,
-                                         lambda_fixed_point, step_study)

@@ -11,7 +11,7 @@ A Hopf point where the rest point changes stability is confirmed by integrating 
 nonlinear arm after a kick on both sides of it (:func:`confirm_hopf`): the oscillation
 decays on the stable side and grows on the other, at the rates the eigenvalues predict.
 The arm block of the coupled system at the same point is
-:func:`symmotor.analysis.atrest.arm_block_spectrum`.
+:func:`symmotor.analysis.restspectrum.arm_block_spectrum`.
 
 Usage
 -----

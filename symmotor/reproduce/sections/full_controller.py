@@ -7,7 +7,7 @@ quick mode: 729-node forward nets, 5,840 states).
 
 * At rest, home posture, ``x_d`` = home: equilibria by Newton (neutral directions held),
   the complete spectrum from the low-rank factorisation ``A = J^ D``
-  (:func:`symmotor.analysis.atrest.low_rank_spectrum`), cross-checked by seeded Arnoldi on
+  (:func:`symmotor.analysis.restspectrum.low_rank_spectrum`), cross-checked by seeded Arnoldi on
   Jacobian-vector products; the same with the boundary layers on.
 * Along motion, context one, one cycle of the 8 centre-out reaches: the periodic reaching
   cycle of the gating with the weights frozen (Floquet multipliers), the same with
@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from symmotor.analysis import atrest, cyclemap
+from symmotor.analysis import atrest, cyclemap, restspectrum
 from symmotor.analysis import stability as st
 from symmotor.util.plotting import plt
 from symmotor.control.coupled import StateLayout
@@ -68,7 +68,7 @@ def _finite(ctrl):
 def _at_rest(ctrl, b_c, arnoldi_k):
     """Equilibrium and complete spectrum at rest (continuous form), or why not."""
     try:
-        a = atrest.at_rest_spectrum(ctrl, field={"b_c": b_c}, arnoldi_k=arnoldi_k)
+        a = restspectrum.at_rest_spectrum(ctrl, field={"b_c": b_c}, arnoldi_k=arnoldi_k)
     except st.EquilibriumError as exc:
         return {"found": False, "error": str(exc)}, None, (None, None)
     b = a.problem.layout.blocks
@@ -249,7 +249,7 @@ def full_controller(ctx):
     rest, spec, (pb, X) = _at_rest(pair, 0.0, bud["arnoldi_rest"]) if _finite(pair) else \
         ({"found": False, "error": "non-finite trained weights"}, None, (None, None))
     layout = StateLayout.of(pair)
-    nc = atrest.neutral_count(layout)
+    nc = restspectrum.neutral_count(layout)
     blocks = {name: {"size": s.stop - s.start} for name, s in layout.blocks.items()
               if s.stop > s.start}
     for name in blocks:
@@ -266,7 +266,7 @@ def full_controller(ctx):
                  "neutral_manifold": {"dimension": spec.counts["neutral"],
                                       "blocks": spec.neutral_blocks},
                  "checks": spec.checks, "method": "low-rank A = J^ D (complete spectrum)"}
-        layers = atrest.boundary_layer_spectrum(
+        layers = restspectrum.boundary_layer_spectrum(
             atrest.at_rest_problem(atrest.continuous_form(pair, boundary_layers=True)), X)
         rest["boundary_layers_on"] = layers
     else:
@@ -276,7 +276,7 @@ def full_controller(ctx):
     if spec is not None:
         if not ctx.quick:
             extra["task4_pair_b_c20"], _, _ = _at_rest(pair, 20.0, 0)
-        rest["arm_alone"] = [atrest.arm_block_spectrum(pair, lam)
+        rest["arm_alone"] = [restspectrum.arm_block_spectrum(pair, lam)
                              for lam in ([1.0, 0.0], [0.0, 1.0], [0.5, 0.5])]
     try:
         c3 = _task3(ctx)

@@ -8,7 +8,7 @@ from dataclasses import asdict, fields
 import numpy as np
 
 from symmotor.analysis import atrest, cyclemap, retention
-from symmotor.analysis.cyclemap import lambda_fixed_point
+from symmotor.analysis.lambdamap import lambda_fixed_point
 from symmotor.analysis.retention import classify_outcome
 from symmotor.control import gating
 from symmotor.control.protocol import Block, Protocol
