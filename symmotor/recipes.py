@@ -188,15 +188,16 @@ def random_modules(n=2, fd_nodes=2, id_nodes=2, seed=0, fd_scale=0.05, id_scale=
     return mods
 
 
-def random_pair(strategy="softmax", lam=(0.5, 0.5), sig2=(0.3, 0.72), seed=0, fd_nodes=2,
-                id_nodes=2, fd_scale=0.05, id_scale=0.01, same=False, **kwargs):
+def random_pair(strategy=DEFAULT_STRATEGY, lam=(0.5, 0.5), sig2=(0.3, 0.72), seed=0,
+                fd_nodes=2, id_nodes=2, fd_scale=0.05, id_scale=0.01, same=False, **kwargs):
     """A controller of two :func:`random_modules` (seeded small random weights): the
     smallest set-up on which every analysis of the two-module controller runs in seconds.
 
     Parameters
     ----------
     strategy : str or Strategy
-        The gating strategy (the thesis's soft-max by default).
+        The gating strategy (:data:`~symmotor.control.gating.DEFAULT_STRATEGY` by
+        default).
     lam, sig2 : sequence of float
         Initial responsibilities and filtered variances of the two modules (sigma^2 of
         tasks 1 and 2 of the thesis by default).
