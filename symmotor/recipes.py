@@ -468,8 +468,7 @@ def tune_step_sizes(ctrl, protocol, margin=0.5, halvings=5):
     from symmotor.control.training import TrainingWarning
     blocks = (protocol,) if isinstance(protocol, Block) else \
         Protocol(getattr(protocol, "blocks", protocol)).blocks
-    points = np.unique(np.vstack([np.vstack([*b.pairs()[0], *b.pairs()[1]])
-                                  for b in blocks]), axis=0)
+    points = np.unique(np.vstack([np.vstack(b.pairs()) for b in blocks]), axis=0)
     proposals = [propose_step_sizes(ctrl, points, field=b.field, margin=margin)
                  for b in blocks]
     alpha_id = min(p.alpha_id for p in proposals)

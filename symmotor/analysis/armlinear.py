@@ -744,7 +744,7 @@ def propose_step_sizes(ctrl, points, field=None, margin=0.5, fd_fraction=0.076):
     for x in pts:
         q = arm.ik(x)
         g_id = module.id.activations(np.r_[x, 0.0, 0.0, x])
-        u = arm.ik(x) if ctrl.ik is None else ctrl.ik.predict(x)
+        u = q if ctrl.ik is None else ctrl.ik.predict(x)
         g_fd = module.fd.activations(np.r_[x, 0.0, 0.0, u])
         g2 = float(np.sum(g_id ** 2))
         lim = feedback_error_step_limit(g2, plant=ctrl.plant, posture_q=q, field=field,

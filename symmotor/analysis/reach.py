@@ -135,23 +135,30 @@ class _ReachModel:
         self.function = ca.Function("reach_loop", [S, XD, TG, lam, *Ws], outs)
         self.arm, self.duration = Arm(ctrl.arm_params), float(ctrl.move.duration)
 
-    def jacobians(self, ctrl, a, b, time, zero_weights=False):
-        """``[J, J_position_cut, J_velocity_cut]`` at the desired state at ``time``."""
+    def desired(self, a, b, time):
+        """The desired state ``(q_d, dq_d)`` and hand position at ``time``."""
         pos, vel, _ = min_jerk(np.atleast_1d(time), a, b, self.duration)
         q = self.arm.ik(pos[0])
-        s = np.r_[q, np.linalg.solve(self.arm.jacobian(q), vel[0])]
-        W = [np.zeros_like(m.id.W) if zero_weights else m.id.W for m in ctrl.modules]
-        return [np.asarray(m) for m in self.function(s, pos[0], np.r_[a, b], ctrl.lam, *W)]
+        return np.r_[q, np.linalg.solve(self.arm.jacobian(q), vel[0])], pos[0]
+
+    def jacobians(self, ctrl, a, b, time):
+        """``[J, J_position_cut, J_velocity_cut]`` at the desired state at ``time``."""
+        s, x_d = self.desired(a, b, time)
+        W = [m.id.W for m in ctrl.modules]
+        return [np.asarray(m) for m in self.function(s, x_d, np.r_[a, b], ctrl.lam, *W)]
 
     def frozen(self, ctrl, a, b, times):
         """Eigenvalues (largest real part first) and the largest real parts with each
         path cut, over ``times``."""
         ev_all, cut = [], {k: -np.inf for k in FEEDBACK_PATHS}
+        W, W0 = [m.id.W for m in ctrl.modules], [np.zeros_like(m.id.W) for m in ctrl.modules]
         for ti in times:
-            full, no_x, no_v = self.jacobians(ctrl, a, b, ti)
+            s, x_d = self.desired(a, b, ti)
+            tg = np.r_[a, b]
+            full, no_x, no_v = (np.asarray(m) for m in self.function(s, x_d, tg, ctrl.lam, *W))
             ev = np.linalg.eigvals(full)
             ev_all.append(ev[np.argsort(-ev.real)])
-            zero = self.jacobians(ctrl, a, b, ti, zero_weights=True)[0]
+            zero = np.asarray(self.function(s, x_d, tg, ctrl.lam, *W0)[0])
             for k, J in zip(FEEDBACK_PATHS, (no_x, no_v, zero)):
                 cut[k] = max(cut[k], float(np.linalg.eigvals(J).real.max()))
         return np.array(ev_all), cut

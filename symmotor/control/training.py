@@ -176,8 +176,7 @@ def _warn_at_end(ctrl, hist, block, k):
     sig2 = float(np.max(ctrl.sig2))
     if sig2 > WARN_LIMITS["sig2"]:
         _warn(hist, block, k, "sig2", sig2, f"variance sigma^2 {sig2:.3g} m^2/s^4")
-    stats = {name: net.stats.outside / max(net.stats.evaluated, 1)
-             for name, net in _nets(ctrl).items()}
+    stats = {name: net.stats.fraction_outside for name, net in _nets(ctrl).items()}
     name = max(stats, key=stats.get)
     if stats[name] > WARN_LIMITS["fraction_outside"]:
         _warn(hist, block, k, "fraction_outside", stats[name],

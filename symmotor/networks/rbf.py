@@ -251,10 +251,15 @@ class DomainStats:
         if n_out and len(self.worst) < 5:
             self.worst.extend(np.atleast_2d(u)[mask][: 5 - len(self.worst)].tolist())
 
+    @property
+    def fraction_outside(self):
+        """Fraction of the inputs seen that fell outside the domain (0 before any)."""
+        return self.outside / max(self.evaluated, 1)
+
     def to_dict(self):
         """JSON-safe summary; :meth:`from_dict` reads it back."""
         return {"evaluated": self.evaluated, "outside": self.outside,
-                "fraction_outside": self.outside / max(self.evaluated, 1),
+                "fraction_outside": self.fraction_outside,
                 "examples": [list(map(float, row)) for row in self.worst]}
 
     @classmethod

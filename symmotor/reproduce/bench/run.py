@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import os
 import statistics
-import time
 
 import numpy as np
 
 from symmotor.kernel.build import jit_available
 from symmotor.model.params import MoveParams, TargetParams
-from symmotor.reproduce.bench.controller import _controller, _goals, _log, bench_controller
+from symmotor.reproduce.bench.controller import (_controller, _goals, _log, _time_controller,
+                                                 bench_controller)
 from symmotor.reproduce.bench.gradient import distal_costs
 from symmotor.reproduce.bench.machine import _peak_rss_mb, machine_info
 from symmotor.reproduce.distal import distal_task1
@@ -95,12 +95,10 @@ def module_growth(counts=(2, 4, 8), fd_nodes=4, id_nodes=3, moves=4, move=None, 
         walls, cpus = [], []
         for k in range(repeats + 1):
             ctrl.state = init
-            t0, c0 = time.perf_counter(), time.process_time()
-            for g in goals:
-                ctrl.run_move(start, g, field={"b_c": b_c}, jit=jit)
+            wall = _time_controller(ctrl, start, goals, b_c, jit)[0]
             if k:   # the first run compiles
-                walls.append(time.perf_counter() - t0)
-                cpus.append(time.process_time() - c0)
+                walls.append(wall)
+                cpus.append(_time_controller.cpu)
         rows.append({"modules": n, "jit": jit,
                      "us_per_step": 1e6 * statistics.median(walls) / steps,
                      "cpu_us_per_step": 1e6 * statistics.median(cpus) / steps})
