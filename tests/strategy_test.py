@@ -189,7 +189,8 @@ def test_initial_state_credits_recorded_use_only_where_the_state_is_use(cls):
     z = s.initial_state(3, use=[450.0, 2.5])
     assert z.shape == (s.n_state(3),)
     if issubclass(cls, (gating.Fixed, gating.Consolidating)):
-        np.testing.assert_array_equal(z, [450.0, 2.5, 0.0])
+        # the use first (contextual inference keeps the recent experience after it)
+        np.testing.assert_array_equal(z[:3], [450.0, 2.5, 0.0])
     else:
         np.testing.assert_array_equal(z, s.initial_state(3))
     np.testing.assert_array_equal(s.initial_state(3), np.zeros(s.n_state(3)))

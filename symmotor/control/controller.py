@@ -264,9 +264,14 @@ class Controller:
 
     @property
     def hyper_names(self):
-        """Entries of the run-time hyper-parameter vector: :data:`HYPER`, then the
-        plant's field parameters."""
-        return HYPER + self.plant.field.names
+        """Entries of the run-time hyper-parameter vector: :data:`HYPER`, ``observed``
+        for a strategy that reads it (:attr:`Strategy.reads_observed
+        <symmotor.control.gating.Strategy>`), then the plant's field parameters."""
+        return self._hyper_keys + self.plant.field.names
+
+    @property
+    def _hyper_keys(self):
+        return HYPER + (("observed",) if self.strategy.reads_observed else ())
 
     # -- the named state ------------------------------------------------------------------
     @property
@@ -345,7 +350,8 @@ class Controller:
     def split_hyper(self, hyper):
         """``(named, p_field)``: the :data:`HYPER` entries of a hyper vector by name, and
         the field's parameter vector."""
-        return dict(zip(HYPER, ca.vertsplit(hyper[:len(HYPER)]))), hyper[len(HYPER):]
+        keys = self._hyper_keys
+        return dict(zip(keys, ca.vertsplit(hyper[:len(keys)]))), hyper[len(keys):]
 
     def learning_rates(self, s, xd, xdd_d, Ws, Vs, lam, sig2, z, Wk, hyper, target):
         """Continuous-time rates of every learned quantity at one instant.
@@ -371,9 +377,10 @@ class Controller:
         est = [ca.mtimes(Vs[i], g_fd[i]) for i in range(self.n)]
         blended = sum(lam[i] * est[i] for i in range(self.n))
         sq_err = ca.vertcat(*[ca.sumsqr(xdd - e) for e in est])
-        dlam, dsig2, dz = self.strategy.rates(lam, sig2, sq_err, z, h["cue"])
-        gain = self.strategy.learning_gain(lam, z, sq_err, sig2)
-        gain_fd = self.strategy.fd_learning_gain(lam, z, sq_err, sig2, gain)
+        obs = {"observed": h["observed"]} if "observed" in h else {}
+        dlam, dsig2, dz = self.strategy.rates(lam, sig2, sq_err, z, h["cue"], **obs)
+        gain = self.strategy.learning_gain(lam, z, sq_err, sig2, **obs)
+        gain_fd = self.strategy.fd_learning_gain(lam, z, sq_err, sig2, gain, **obs)
         fd_error = self.strategy.fd_error or cp.fd_error
         pos_err = ca.norm_2(xd - x)
         if cp.id_rule == "feedback":
@@ -428,7 +435,8 @@ class Controller:
         # unless it needs a simplex-preserving form); sigma^2 by Euler as in (5.6).
         sq_err = diag[N_DIAG:]
         h, p_field = self.split_hyper(hyper)
-        lam_s, _, z_s = self.strategy.step(lam, sig2, sq_err, z, h["cue"], dt)
+        obs = {"observed": h["observed"]} if "observed" in h else {}
+        lam_s, _, z_s = self.strategy.step(lam, sig2, sq_err, z, h["cue"], dt, **obs)
         on = h["gate_on"]
         lam2, z2 = lam + on * (lam_s - lam), z + on * (z_s - z)
         sig2_2 = sig2 + dt * dsig2
@@ -491,7 +499,7 @@ class Controller:
         return self._fns[key]
 
     # -- numeric driver -------------------------------------------------------------------
-    def hyper(self, field=None, learn=True, gate=None, cue=0.0):
+    def hyper(self, field=None, learn=True, gate=None, cue=0.0, observed=True):
         """Run-time hyper-parameter vector in the order of :attr:`hyper_names`.
 
         Parameters
@@ -505,6 +513,11 @@ class Controller:
             Responsibility dynamics on (default: same as ``learn``).
         cue : float
             Context cue for cued gating strategies (0: no cue).
+        observed : bool
+            Whether the hand's state feedback measures the perturbation (False on
+            error-clamp trials); only a strategy that reads it
+            (:attr:`Strategy.reads_observed <symmotor.control.gating.Strategy>`) has the
+            entry.
         """
         cp = self.params
         on = 1.0 if learn else 0.0
@@ -513,8 +526,9 @@ class Controller:
             raise ValueError(f"field must be a dict of parameter values by name "
                              f"{self.plant.field.names}, got {field!r}")
         p_field = self.plant.values(**(field or {}))
+        obs = [1.0 if observed else 0.0] if self.strategy.reads_observed else []
         return np.array([on * cp.alpha_id, on * cp.alpha_fd, cp.tol_id, cp.ramp_id,
-                         cp.tol_fd, cp.ramp_fd, 1.0 if gate else 0.0, cue,
+                         cp.tol_fd, cp.ramp_fd, 1.0 if gate else 0.0, cue, *obs,
                          *np.ravel(p_field).tolist()], dtype=float)
 
     def _divergence(self, goal, args, out):
@@ -595,7 +609,7 @@ class Controller:
         grew = f", largest |{first}| the step before {prev[first]:.3g}" \
             if first in prev else ""
         also = f" (then {', '.join(wrong[1:])})" if len(wrong) > 1 else ""
-        field = dict(zip(self.plant.field.names, hyper[len(HYPER):]))
+        field = dict(zip(self.plant.field.names, hyper[len(self._hyper_keys):]))
         field_s = ", ".join(f"{a}={float(b):g}" for a, b in field.items()) or "none"
         inverse = f"alpha_id={cp.alpha_id} (tol_id={cp.tol_id}, ramp_id={cp.ramp_id})"
         forward = f"alpha_fd={cp.alpha_fd} (tol_fd={cp.tol_fd}, ramp_fd={cp.ramp_fd})"
@@ -630,12 +644,13 @@ class Controller:
                 f"{left} {where}{grew}{also}; it is set by {cause}")
 
     def run_move(self, start, goal, field=None, learn=True, gate=None, cue=0.0,
-                 jit=None):
+                 jit=None, observed=True):
         """Simulate one reach from rest at ``start`` to ``goal`` and apply the learning.
 
         ``field`` holds the field's parameter values by name (its defaults otherwise),
         ``learn`` switches weight learning, ``gate`` the responsibility dynamics (default:
-        as ``learn``), ``cue`` is the context cue, ``jit`` the back end of
+        as ``learn``), ``cue`` is the context cue, ``observed`` whether the state
+        feedback measures the perturbation (:meth:`hyper`), ``jit`` the back end of
         :meth:`move_function` (default :meth:`kernel_jit`, the in-place compiled loop in
         the mode of :func:`~symmotor.kernel.build.kernel_mode`: ``"fast"``, the loop with
         reassociated, vectorised sums, within 1e-9 m of the others over the benchmark's
@@ -652,7 +667,7 @@ class Controller:
         """
         args = self._move_args([m.id.W for m in self.modules], [m.fd.W for m in self.modules],
                                self.lam, self.sig2, self.z, start, goal, field, learn, gate,
-                               cue)
+                               cue, observed)
         f = self.move_function(jit=self.kernel_jit() if jit is None else jit)
         out = self._move_outputs(f(*args), goal, args)
         n = self.n  # outputs: s, W_1..W_n, V_1..V_n, lam, sig2, z, diag
@@ -675,7 +690,7 @@ class Controller:
         return self._move_record(diag)
 
     def run_moves(self, states, starts, goals, fields=None, learn=True, gate=None,
-                  cue=0.0, jit=None):
+                  cue=0.0, jit=None, observed=True):
         """One reach for each of several independent controller states, in one call of the
         compiled kernel (:meth:`InplaceKernel.batch
         <symmotor.kernel.inplace.InplaceKernel.batch>`): the batched form for sweeps over
@@ -693,7 +708,7 @@ class Controller:
             Hand start and goal of each reach (2,).
         fields : sequence of dict, optional
             Field parameter values of each reach (the field's defaults when omitted).
-        learn, gate, cue
+        learn, gate, cue, observed
             As in :meth:`run_move`, for every reach.
         jit : {"fast", "kernel"}, optional
             The kernel's mode (default :meth:`kernel_jit`).
@@ -718,7 +733,7 @@ class Controller:
             raise ValueError(f"states, starts, goals and fields must have one length, got "
                              f"{len(states)}, {len(starts)}, {len(goals)}, {len(fields)}")
         args = [self._move_args(st.W, st.V, st.lam, st.sig2, st.z, a, b, fld, learn, gate,
-                                cue) for st, a, b, fld in zip(states, starts, goals, fields)]
+                                cue, observed) for st, a, b, fld in zip(states, starts, goals, fields)]
         f = self.move_function(jit=self.kernel_jit() if jit is None else jit)
         if not hasattr(f, "batch"):
             raise ValueError("run_moves needs the compiled kernel (a C compiler; "
@@ -735,7 +750,8 @@ class Controller:
             runs.append(self._move_record(out[-1]))
         return new_states, runs
 
-    def _move_args(self, W, V, lam, sig2, z, start, goal, field, learn, gate, cue):
+    def _move_args(self, W, V, lam, sig2, z, start, goal, field, learn, gate, cue,
+                   observed=True):
         """Inputs of the move Function for a reach from ``start`` to ``goal`` (checked
         for reach) with weights ``W``, ``V`` and ``lam``, ``sig2``, ``z``."""
         if "arm" not in self._fns:  # building Arm's Functions costs ~5 ms: once
@@ -751,7 +767,8 @@ class Controller:
         self._fns["reach"](*goal)
         Wk = self.ik.W if self.ik is not None else np.zeros((0, 0))
         ends = np.array(start + goal)
-        return [s0, *W, *V, lam, sig2, z, ends, Wk, self.hyper(field, learn, gate, cue)]
+        return [s0, *W, *V, lam, sig2, z, ends, Wk,
+                self.hyper(field, learn, gate, cue, observed)]
 
     def _move_outputs(self, out, goal, args):
         """The move Function's outputs as float arrays; ``FloatingPointError`` when one

@@ -171,6 +171,13 @@ class Strategy:
     defaults : dict
         Constants in which the strategy differs from :class:`GatingParams`'s defaults,
         used when no ``params`` are given (class attribute; empty for most).
+    reads_observed : bool
+        Whether the strategy is told, per reach, if the hand's state feedback measures
+        the perturbation (class attribute, False for most). When True, the controller
+        passes ``observed`` (1, or 0 on error-clamp trials: a
+        :class:`~symmotor.control.protocol.Block` with ``observed=False``) as a keyword
+        to :meth:`rates`, :meth:`step`, :meth:`learning_gain` and
+        :meth:`fd_learning_gain`, which must then accept it.
     params : GatingParams
         The instance's constants.
 
@@ -198,6 +205,7 @@ class Strategy:
     name = "strategy"
     fd_error = None
     defaults: dict = {}
+    reads_observed = False
 
     def __init__(self, params=None, **constants):
         params = GatingParams(**self.defaults) if params is None else params

@@ -86,6 +86,11 @@ class Block:
         Responsibility dynamics on (default: as ``learn``).
     cue : float
         Context cue presented to cued gating strategies (0: no cue).
+    observed : bool
+        Whether the hand's state feedback measures the perturbation: False on error-clamp
+        (channel) trials, where the wall holds the hand on the path. Only strategies that
+        read it act on it (:attr:`Strategy.reads_observed
+        <symmotor.control.gating.Strategy>`).
     record_every : int
         Record the position error and paths of every ``record_every``-th set (4 in
         section 7.5.1; 1 records every set).
@@ -101,6 +106,7 @@ class Block:
     learn: bool = True
     gate: bool | None = None
     cue: float = 0.0
+    observed: bool = True
     record_every: int = 4
 
     def __post_init__(self):
@@ -128,6 +134,9 @@ class Block:
             object.__setattr__(self, "targets", arr)
         reach_pairs(self.targets, self.center)  # validates the shape
         check_finite("cue", self.cue)
+        if not isinstance(self.observed, (bool, np.bool_)):
+            raise ValueError(f"observed must be True or False, got {self.observed!r}")
+        object.__setattr__(self, "observed", bool(self.observed))
 
     def pairs(self):
         """``(starts, goals)``: start and goal of each target, arrays (n, 2)."""
@@ -152,12 +161,14 @@ class Block:
         return np.arange(self.reaches) % n
 
     def describe(self):
-        """A JSON-safe description (fingerprints, checkpoint metadata)."""
+        """A JSON-safe description (fingerprints, checkpoint metadata); ``observed`` only
+        when False, so that the fingerprints of blocks made before it existed stand."""
         t = self.targets
+        unobserved = {} if self.observed else {"observed": False}
         return {"name": self.name, "reaches": self.reaches, "field": self.field,
                 "targets": repr(t) if isinstance(t, TargetParams) else t.tolist(),
                 "center": self.center, "order": self.order, "seed": self.seed,
-                "learn": self.learn, "gate": self.gate, "cue": self.cue,
+                "learn": self.learn, "gate": self.gate, "cue": self.cue, **unobserved,
                 "record_every": self.record_every}
 
     def __add__(self, other):

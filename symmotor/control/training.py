@@ -200,7 +200,7 @@ def _train_block(ctrl, block, path, fp, progress, budget, on_set=None, monitor=N
         chosen = order[n * k: n * k + n]
         for j in chosen:
             r = ctrl.run_move(starts[j], goals[j], field=block.field, learn=block.learn,
-                              gate=block.gate, cue=block.cue)
+                              gate=block.gate, cue=block.cue, observed=block.observed)
             lam = r["lam"].mean(axis=0)
             lams.append(lam)
             acc = max(acc, float(np.max(np.linalg.norm(r["xdd"], axis=-1))))

@@ -219,7 +219,7 @@ def evoked_protocols(sizes=PARADIGM_SIZES, seed=0):
     pairs = expand(Block("order", reaches=8, seed=seed + 9))[:sizes.evoked_pair]
     pair = Block("pair", reaches=len(pairs), targets=pairs, order="fixed",
                  field={"b_c": sizes.b_c}, cue=cue_of(sizes.b_c), record_every=1)
-    control = replace(pair, field=channel_values(), cue=0.0)
+    control = replace(pair, field=channel_values(), cue=0.0, observed=False)
     return pair + after, control + after
 
 

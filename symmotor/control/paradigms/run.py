@@ -38,7 +38,8 @@ def probe_index(ctrl, start, goal, cue=0.0, channel=None, b_c_ref=REFERENCE_B_C,
     try:
         if only is not None:
             ctrl.lam = np.eye(ctrl.n)[int(only)]
-        r = ctrl.run_move(start, goal, field=field, learn=False, gate=only is None, cue=cue)
+        r = ctrl.run_move(start, goal, field=field, learn=False, gate=only is None, cue=cue,
+                          observed=False)
     finally:
         ctrl.state = saved
     return trial_metrics(r, start, goal, field, b_c_ref)["adaptation_index"]
@@ -112,7 +113,7 @@ def run_protocol(ctrl, protocol, probe=False, stop=None, b_c_ref=REFERENCE_B_C,
         if phase in stopped:
             continue
         r = ctrl.run_move(start, goal, field=block.field, learn=block.learn,
-                          gate=block.gate, cue=block.cue)
+                          gate=block.gate, cue=block.cue, observed=block.observed)
         m = trial_metrics(r, start, goal, block.field, b_c_ref)
         for key in ("max_perp_mm", "early_perp_mm", "rms_mm", "lam", "adaptation_index",
                     "peak_force_N"):

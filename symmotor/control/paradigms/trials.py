@@ -181,7 +181,8 @@ def with_trials(block, trials, channel=None):
     trials : dict
         Reach index (0-based, in the host's schedule) -> ``"catch"`` (the field off,
         ``b_c = 0``), ``"channel"`` (:func:`channel_values`) or a dict of field values.
-        The replaced reach keeps its target, learning, gating and cue (no warning).
+        The replaced reach keeps its target, learning, gating and cue (no warning); a
+        channel trial is marked ``observed=False``.
     channel : dict, optional
         Field values of channel trials (:func:`channel_values` by default).
 
@@ -216,7 +217,7 @@ def with_trials(block, trials, channel=None):
         k = counts.get(label, 0)
         counts[label] = k + 1
         blocks.append(_piece(block, f"{block.name}.{label}{k}", pairs[i:i + 1],
-                             field=field))
+                             field=field, observed=label != "channel"))
         last = i + 1
     if last < len(pairs):
         blocks.append(_piece(block, f"{block.name}.{piece}", pairs[last:]))
@@ -225,7 +226,9 @@ def with_trials(block, trials, channel=None):
 
 def channel_phase(name, reaches, targets=None, seed=0, cue=0.0, learn=True, channel=None):
     """A run of channel trials (an error-clamp phase): random order in sets of the
-    targets, learning and gating on (the clamp leaves no lateral error to learn from).
+    targets, learning and gating on (the clamp leaves no lateral error to learn from),
+    marked ``observed=False`` (the wall holds the hand on the path, so the state feedback
+    does not measure the perturbation; only strategies that read it act on it).
 
     Parameters
     ----------
@@ -246,7 +249,7 @@ def channel_phase(name, reaches, targets=None, seed=0, cue=0.0, learn=True, chan
     """
     kw = {} if targets is None else {"targets": targets}
     return Block(name, reaches=reaches, field=channel or channel_values(), seed=seed,
-                 cue=cue, learn=learn, record_every=1, **kw)
+                 cue=cue, learn=learn, observed=False, record_every=1, **kw)
 
 
 def spaced_positions(n_reaches, count, first, seed=0):

@@ -11,6 +11,7 @@ import numpy as np
 
 from symmotor.analysis import twostate
 from symmotor.control import paradigms as pd
+from symmotor.control.contextual import Contextual
 from symmotor.control.protocol import Block, Protocol
 from symmotor.recipes import task_controller
 from symmotor.reproduce.report import section
@@ -37,24 +38,34 @@ def _strategies(ctx):
     return [chosen] if chosen else list(ORDER)
 
 
+#: Spare modules beside the task-1 module: none for ``fixed``; two (a pool, one spare per
+#: new context, A and B) for contextual inference, which recruits; one for the others.
+POOL = 2
+
+
+def _spares(strategy):
+    if strategy.name == "fixed":
+        return 0
+    return POOL if isinstance(strategy, Contextual) else 1
+
+
 def _factory(ctx, name, c1):
     """A function returning the controller of ``name`` in its starting state: the task-1
-    module alone for ``fixed`` (lambda = 1); for the others the task-1 module and a spare
-    copy of it that is marked uncertain (sigma^2 = 10, as the empty module of task 3), so
-    that both know the arm in the null field and the spare can take a new context;
-    lambda(0) = [.9, .1]; consolidation credits module 1 with its task-1 use and the spare
-    with none. One controller is built (its compiled step is reused); each call restores
-    the start. ``c1`` is the task-1 controller."""
+    module alone for ``fixed`` (lambda = 1); for the others the task-1 module and
+    spare copies of it (:data:`POOL` for contextual inference, one for the others) that are marked uncertain
+    (sigma^2 = 10, as the empty module of task 3), so that all know the arm in the null
+    field and a spare can take a new context; lambda(0) = [.9, .1, 0, ...]; consolidation
+    credits module 1 with its task-1 use and the spares with none. One controller is
+    built (its compiled step is reused); each call restores the start. ``c1`` is the
+    task-1 controller."""
     ik = ik_model(ctx)
     plant = pd.paradigm_plant()
     strategy = strategy_for(ctx, name)
     s1 = float(c1.sig2[0])
-    if name == "fixed":
-        ctrl = task_controller([copy.deepcopy(c1.modules[0])], ik, [1.0], [s1], strategy,
-                               plant=plant)
-    else:
-        ctrl = task_controller([copy.deepcopy(c1.modules[0]), copy.deepcopy(c1.modules[0])],
-                               ik, [0.9, 0.1], [s1, 10.0], strategy, plant=plant)
+    spares = _spares(strategy)
+    modules = [copy.deepcopy(c1.modules[0]) for _ in range(1 + spares)]
+    lam = [1.0] if not spares else [0.9, 0.1] + [0.0] * (spares - 1)
+    ctrl = task_controller(modules, ik, lam, [s1] + [10.0] * spares, strategy, plant=plant)
     ctrl.z = strategy.initial_state(ctrl.n, use=c1.z)
     start = ctrl.state
 
@@ -223,7 +234,7 @@ def _adaptation_fig(out, names):
         n = np.arange(1, len(e) + 1)
         _shade(ax, t["phase"])
         f = kind == "field"
-        ax.plot(n[f], e[f], ".", ms=2.5, color=COLORS[name])
+        ax.plot(n[f], e[f], ".", ms=2.5, color=COLORS.get(name, "C7"))
         ax.plot(n[kind == "catch"], e[kind == "catch"], "v", ms=5, mfc="none", color="k",
                 label="catch trials")
         ax.axhline(0, color="k", lw=0.5)
@@ -258,14 +269,14 @@ def _comparison_fig(out, names):
         e2, g2 = _exposure(s, "readapt")
         ax = axes[0, j]
         ax.plot(_curve(e1, g1, e1, g1), color="k", label="first exposure")
-        ax.plot(_curve(e2, g2, e1, g1), color=COLORS[name], label="second exposure")
+        ax.plot(_curve(e2, g2, e1, g1), color=COLORS.get(name, "C7"), label="second exposure")
         ax.set_title(f"savings: {name}", fontsize=9)
         ax = axes[1, j]
         nb, ib = out[name]["anterograde"]["naive"], out[name]["anterograde"]["interference"]
         e0, g0 = _exposure(nb, "naive")
         eb, gb = _exposure(ib, "B")
         ax.plot(_curve(e0, g0, e0, g0), color="k", label="B naive")
-        ax.plot(_curve(eb, gb, e0, g0), color=COLORS[name], label="B after A")
+        ax.plot(_curve(eb, gb, e0, g0), color=COLORS.get(name, "C7"), label="B after A")
         ax.set_title(f"anterograde: {name}", fontsize=9)
         for ax in axes[:, j]:
             ax.axhline(0.5, color="gray", ls=":", lw=0.8)
@@ -290,7 +301,7 @@ def _recovery_fig(out, fits, names):
         ai = np.array(t["adaptation_index"], float)
         ax.plot(np.flatnonzero(clamp), ai[clamp], "x", ms=2.5, color="0.4",
                 label="channel trials")
-        ax.plot(obs, y, "o", ms=3, color=COLORS[name], label="probes (8 directions)")
+        ax.plot(obs, y, "o", ms=3, color=COLORS.get(name, "C7"), label="probes (8 directions)")
         if name in fits:
             sim = fits[name]["sim"]
             n = np.arange(len(sim["x"]))
