@@ -54,7 +54,7 @@ __all__ = ["Sizes", "sizes", "AlphaReadings", "ALPHA", "CONTROLLER_WORKSPACE",
            "THESIS_TASKS", "empty_module", "random_modules", "random_pair",
            "controller_kinematics", "controller_ik", "task_controller", "thesis_task",
            "single_module_task", "two_module_task", "task3_controller", "home_loop_limit",
-           "TunedSteps", "tune_step_sizes"]
+           "TunedSteps", "tune_step_sizes", "single_module_reference", "pool_task"]
 
 
 @dataclass(frozen=True)
@@ -281,10 +281,7 @@ def single_module_task(name, ik, seed=0, quick=False, checkpoint=None, progress=
     """
     if name not in ("task1", "task2"):
         raise ValueError(f"single_module_task runs task1 or task2, got {name!r}")
-    ctrl = task_controller([empty_module(*sizes(quick))], ik, [1.0], [1.0], "fixed")
-    hist = train(ctrl, thesis_task(name, seed, quick), checkpoint=checkpoint,
-                 progress=progress)
-    return ctrl, hist
+    return _train_single(thesis_task(name, seed, quick), ik, quick, checkpoint, progress)
 
 
 def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
@@ -334,9 +331,8 @@ def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
     >>> ctrl.lam.tolist(), ctrl.strategy.name, bool(ctrl.sig2[1] != 10.0)
     ([0.9, 0.1], 'softmax', True)
     """
-    c1 = single_module_task("task1", copy.deepcopy(ik), seed, quick, checkpoint=checkpoint,
-                            progress=progress)[0]
-    use = [float(c1.z[0])]
+    m1, s1, use = _task1_start(ik, seed, quick, checkpoint, progress)
+    use = [use]
     if second_from_task2:
         c2 = single_module_task("task2", copy.deepcopy(ik), seed, quick,
                                 checkpoint=checkpoint, progress=progress)[0]
@@ -345,8 +341,7 @@ def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
     else:
         m2, s2 = empty_module(*sizes(quick)), 10.0
     strategy = get_strategy(strategy)
-    ctrl = task_controller([copy.deepcopy(c1.modules[0]), m2], ik, lam0,
-                           [float(c1.sig2[0]), s2], strategy)
+    ctrl = task_controller([m1, m2], ik, lam0, [s1, s2], strategy)
     ctrl.z = strategy.initial_state(2, use=use)
     return ctrl
 
@@ -498,3 +493,158 @@ def tune_step_sizes(ctrl, protocol, margin=0.5, halvings=5):
         alpha_id /= 2
     raise ValueError(f"tune_step_sizes: no alpha_id down to {2 * alpha_id:.3g} learns "
                      f"this protocol: {trials}")
+
+
+def _train_single(block, ik, quick, checkpoint, progress):
+    """One empty module (fixed lambda = 1, sigma^2 = 1) trained on ``block``: the
+    single-module tasks' code path. Returns ``(ctrl, history)``."""
+    ctrl = task_controller([empty_module(*sizes(quick))], ik, [1.0], [1.0], "fixed")
+    hist = train(ctrl, block, checkpoint=checkpoint, progress=progress)
+    return ctrl, hist
+
+
+def _task1_start(ik, seed, quick, checkpoint, progress):
+    """Task 1's trained module as the first module of a multi-module start: ``(module,
+    sigma^2, use)``, a copy of the module, its variance and its competent use ``z``
+    (:func:`single_module_task`, trained with its own copy of ``ik`` or loaded)."""
+    c1 = single_module_task("task1", copy.deepcopy(ik), seed, quick, checkpoint=checkpoint,
+                            progress=progress)[0]
+    return copy.deepcopy(c1.modules[0]), float(c1.sig2[0]), float(c1.z[0])
+
+
+def single_module_reference(field, ik, seed=0, quick=False, checkpoint=None, progress=None):
+    """An empty module trained alone in ``field`` on task 2's schedule: the single-module
+    reference of a context that tasks 1 and 2 do not cover (e.g. the curl field of
+    -40 N s/m).
+
+    The block is :func:`thesis_task` ``("task2", seed, quick)`` (650 reaches in random sets
+    of eight from ``seed + 1``; quick: 16) with ``field`` instead of task 2's, named
+    ``single_<key><value>`` (``single_b_c-40``), trained as :func:`single_module_task`
+    trains (one module, fixed lambda = 1, checkpointed in ``checkpoint``). With
+    ``{"b_c": 40.0}`` it trains task 2's numbers under another name.
+
+    Parameters
+    ----------
+    field : dict
+        Field parameter values, e.g. ``{"b_c": -40.0}``.
+    ik : RBFNet
+        The inverse kinematic net (:func:`controller_ik`).
+    seed : int
+        The run's seed.
+    quick : bool
+        Quick sizes and block.
+    checkpoint : path, optional
+        Checkpoint folder (trained there once, then loaded).
+    progress : callable, optional
+        Progress callback of :func:`~symmotor.control.training.train`.
+
+    Returns
+    -------
+    ctrl : Controller
+    history : dict
+
+    Raises
+    ------
+    ValueError
+        For a ``field`` that is not a non-empty dict.
+
+    Examples
+    --------
+    The reference of the curl field of -40 N s/m, quick (a few seconds), checkpointed
+    under its own name:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     ctrl, hist = single_module_reference({"b_c": -40.0},
+    ...                                          controller_ik(tmp, quick=True), quick=True,
+    ...                                          checkpoint=tmp)
+    ...     files = sorted(p.name.rsplit("-", 1)[0] for p in Path(tmp).glob("single_*.npz"))
+    >>> files, hist["sets_done"], ctrl.strategy.name
+    (['single_b_c-40'], 2, 'fixed')
+    """
+    if not isinstance(field, dict) or not field:
+        raise ValueError(f"single_module_reference: field must be a non-empty dict of "
+                         f"field values, got {field!r}")
+    name = "single_" + "_".join(f"{k}{float(v):+g}" for k, v in sorted(field.items()))
+    block = thesis_task("task2", seed, quick, field=dict(field), name=name)
+    return _train_single(block, ik, quick, checkpoint, progress)
+
+
+def pool_task(ik, seed=0, quick=False, spares=3, strategy="contextual", checkpoint=None,
+              progress=None, lam0=None):
+    """A pool of modules: task 1's module beside ``spares`` empty ones, to meet several new
+    contexts.
+
+    Module 1 is task 1's (trained by :func:`single_module_task` or loaded from its finished
+    checkpoint, as in :func:`two_module_task`), the spares are :func:`empty_module` of the
+    run's sizes with task 3's initial variance of an empty module (sigma^2 = 10). The
+    strategy's state starts from module 1's recorded competent use and none for the spares
+    (:meth:`~symmotor.control.gating.Strategy.initial_state`).
+
+    Parameters
+    ----------
+    ik : RBFNet
+        The inverse kinematic net (:func:`controller_ik`).
+    seed : int
+        The run's seed.
+    quick : bool
+        Quick sizes (:func:`sizes`) and task 1's quick block.
+    spares : int
+        Number of empty modules (>= 1); the controller has ``spares + 1``.
+    strategy : str or Strategy
+        The gating strategy (a name or an instance).
+    checkpoint : path, optional
+        The checkpoint folder of task 1.
+    progress : callable, optional
+        Progress callback of :func:`~symmotor.control.training.train`.
+    lam0 : sequence of float, optional
+        Initial responsibilities on the simplex (``spares + 1`` entries >= 0 summing to 1);
+        default ``[0.9, 0.1, 0, ..., 0]`` (task 3's start, the first spare in the place
+        of task 3's empty module).
+
+    Returns
+    -------
+    Controller
+
+    Raises
+    ------
+    ValueError
+        For ``spares`` < 1 or ``lam0`` of the wrong length or off the simplex (checked
+        before anything trains).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as tmp:
+    ...     ctrl = pool_task(controller_ik(tmp, quick=True), quick=True, checkpoint=tmp)
+    >>> ctrl.n, ctrl.lam.tolist(), ctrl.sig2[1:].tolist(), ctrl.strategy.name
+    (4, [0.9, 0.1, 0.0, 0.0], [10.0, 10.0, 10.0], 'contextual')
+    >>> bool(ctrl.z[0] > 0), ctrl.z[1:].tolist()
+    (True, [0.0, 0.0, 0.0])
+    >>> pool_task(None, spares=2, lam0=[0.5, 0.5])
+    Traceback (most recent call last):
+    ...
+    ValueError: pool_task: lam0 must hold 3 responsibilities (module 1 and 2 spares), got [0.5, 0.5]
+    """
+    if isinstance(spares, bool) or int(spares) != spares or spares < 1:
+        raise ValueError(f"pool_task: spares must be an integer >= 1, got {spares!r}")
+    n = int(spares) + 1
+    lam = np.r_[0.9, 0.1, np.zeros(n - 2)] if lam0 is None else None
+    if lam is None:
+        try:
+            lam = np.asarray(lam0, float)
+        except (TypeError, ValueError):
+            lam = np.full(0, np.nan)
+        if lam.shape != (n,):
+            raise ValueError(f"pool_task: lam0 must hold {n} responsibilities (module 1 and "
+                             f"{n - 1} spares), got {lam0!r}")
+        if not (np.all(np.isfinite(lam)) and np.all(lam >= 0) and abs(lam.sum() - 1) <= 1e-9):
+            raise ValueError(f"pool_task: lam0 must lie on the simplex (entries >= 0, sum 1), "
+                             f"got {lam0!r}")
+    m1, s1, use = _task1_start(ik, seed, quick, checkpoint, progress)
+    strategy = get_strategy(strategy)
+    mods = [m1] + [empty_module(*sizes(quick)) for _ in range(n - 1)]
+    ctrl = task_controller(mods, ik, lam.tolist(), [s1] + [10.0] * (n - 1), strategy)
+    ctrl.z = strategy.initial_state(n, use=[use])
+    return ctrl

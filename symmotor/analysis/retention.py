@@ -20,6 +20,15 @@ things has happened (the module ``original`` is the one trained in context 1):
 A stability proof (a cycle-map multiplier inside the unit circle) says the regime
 persists; it is reported beside the outcome, never in its place.
 
+With more contexts and a pool of modules (:func:`classify_contexts`) no module is tied to a
+context in advance: ``retained`` when every context has a module of its own (distinct
+winners) with mean responsibility >= ``level`` and error within ``ratio`` times the
+context's single-module reference, else ``blended`` (some context without a winner at
+``level``), ``shared`` (one module wins several contexts) or ``degraded`` (a module of its
+own, but an error beyond ``ratio``). :func:`engaged_modules` counts the spare modules a
+run recruited: a spare is *engaged* when its mean responsibility over a set of training
+exceeded one half in some set.
+
 :func:`trace` shows how an outcome came about: it trains a controller and records, after
 every set, the gating state (lambda, sigma^2, the strategy's own z), how far each module's
 inverse and forward weights have moved, and each module's errors alone in each context.
@@ -32,15 +41,34 @@ Examples
 ('retained', [1, 2], [1.031, 1.133])
 >>> classify_outcome([0.05, 0.95], [0.96, 0.04])["outcome"]
 'swapped'
+>>> three = {"null": [0.95, 0.03, 0.02], "curl+40": [0.02, 0.97, 0.01],
+...          "curl-40": [0.03, 0.9, 0.07]}
+>>> out = classify_contexts(three)
+>>> out["outcome"], out["winners"]
+('shared', {'null': 1, 'curl+40': 2, 'curl-40': 2})
+>>> engaged_modules([[0.9, 0.1, 0.0], [0.3, 0.6, 0.1], [0.2, 0.7, 0.1]])["engaged"]
+[2]
 """
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["OUTCOMES", "classify_outcome", "trace"]
+__all__ = ["OUTCOMES", "CONTEXT_OUTCOMES", "classify_outcome", "classify_contexts",
+           "engaged_modules", "trace"]
 
 #: The outcomes, best first.
 OUTCOMES = ("retained", "degraded", "swapped", "merged", "blended")
+
+#: The outcomes of :func:`classify_contexts` (a pool of modules, any number of contexts),
+#: best first.
+CONTEXT_OUTCOMES = ("retained", "degraded", "shared", "blended")
+
+
+def _check_limits(level, ratio):
+    if not 0.5 < level <= 1:
+        raise ValueError(f"level must lie in (0.5, 1], got {level!r}")
+    if not ratio >= 1:
+        raise ValueError(f"ratio must be >= 1, got {ratio!r}")
 
 
 def classify_outcome(lam_context1, lam_context2, errors=None, references=None, original=0,
@@ -74,10 +102,7 @@ def classify_outcome(lam_context1, lam_context2, errors=None, references=None, o
     if lams[0].shape != lams[1].shape or lams[0].ndim != 1 or lams[0].size < 2:
         raise ValueError("lam_context1 and lam_context2 must be vectors of the same length "
                          f">= 2, got shapes {lams[0].shape} and {lams[1].shape}")
-    if not 0.5 < level <= 1:
-        raise ValueError(f"level must lie in (0.5, 1], got {level!r}")
-    if not ratio >= 1:
-        raise ValueError(f"ratio must be >= 1, got {ratio!r}")
+    _check_limits(level, ratio)
     if (errors is None) != (references is None):
         raise ValueError("errors and references go together")
     win = [int(np.argmax(v)) for v in lams]
@@ -106,6 +131,137 @@ def classify_outcome(lam_context1, lam_context2, errors=None, references=None, o
                       f"context 2, each with lambda >= {level}"
                       + ("" if rel is None else f" and error within {ratio}x its "
                                                 "single-module task")}
+
+
+def classify_contexts(lams, errors=None, references=None, level=0.9, ratio=1.25):
+    """The outcome of a run over several contexts with a pool of modules (module
+    docstring): does every context have a module of its own?
+
+    Parameters
+    ----------
+    lams : dict or sequence
+        Per context (name -> vector, or a sequence of vectors: contexts ``1``, ``2``, ...)
+        the mean responsibilities of the modules (learning frozen, gating on); >= 2
+        contexts, vectors of one length >= 2.
+    errors : dict or sequence, optional
+        Each context's error with its winning module alone (e.g. RMS [mm]), keyed or
+        ordered as ``lams``; without them distinct winners at ``level`` count as
+        ``retained``.
+    references : dict or sequence, optional
+        Each context's single-module error (required with ``errors``).
+    level : float
+        Responsibility a winner must reach, in (0.5, 1].
+    ratio : float
+        Largest allowed ``error / reference``, >= 1.
+
+    Returns
+    -------
+    dict
+        ``outcome`` (one of :data:`CONTEXT_OUTCOMES`), per context ``winners`` (1-based
+        module), ``responsibility`` (the winner's mean lambda) and ``error_ratio`` (None
+        without errors), and a one-line ``reason``. The checks run in the order blended,
+        shared, degraded: the reason names the first that fails.
+
+    Examples
+    --------
+    >>> lams = {"a": [0.95, 0.05, 0.0], "b": [0.02, 0.96, 0.02], "c": [0.01, 0.04, 0.95]}
+    >>> out = classify_contexts(lams, errors={"a": 3.0, "b": 4.0, "c": 5.0},
+    ...                         references={"a": 3.0, "b": 4.0, "c": 3.0})
+    >>> out["outcome"], out["winners"], out["reason"]
+    ('degraded', {'a': 1, 'b': 2, 'c': 3}, "context c's error is 1.67x its single-module reference (limit 1.25x)")
+    """
+    names = list(lams) if isinstance(lams, dict) else [str(k + 1) for k in range(len(lams))]
+
+    def keyed(values, what):   # per context name, in the order of lams
+        if values is None:
+            return None
+        if isinstance(values, dict):
+            ok, out = sorted(values) == sorted(names), values
+        else:
+            values = list(values)
+            ok, out = len(values) == len(names), dict(zip(names, values))
+        if not ok:
+            raise ValueError(f"{what} must give one value per context {names}, got {values!r}")
+        return {k: float(out[k]) for k in names}
+    vecs = {k: np.asarray(v, float) for k, v in
+            (lams.items() if isinstance(lams, dict) else zip(names, lams))}
+    shapes = [v.shape for v in vecs.values()]
+    if len(vecs) < 2 or len(set(shapes)) != 1 or len(shapes[0]) != 1 or shapes[0][0] < 2:
+        raise ValueError("lams must hold 2 or more contexts, each a vector of the same length "
+                         f">= 2, got shapes {[v.shape for v in vecs.values()]}")
+    _check_limits(level, ratio)
+    if (errors is None) != (references is None):
+        raise ValueError("errors and references go together")
+    errors, references = keyed(errors, "errors"), keyed(references, "references")
+    win = {k: int(np.argmax(v)) for k, v in vecs.items()}
+    top = {k: float(vecs[k][w]) for k, w in win.items()}
+    rel = None if errors is None else {k: errors[k] / references[k] for k in names}
+    out = {"winners": {k: w + 1 for k, w in win.items()}, "responsibility": top,
+           "error_ratio": rel}
+    low = min(names, key=lambda k: top[k])
+    if top[low] < level:
+        return {"outcome": "blended", **out,
+                "reason": f"no module reaches lambda {level} in context {low} "
+                          f"(largest {top[low]:.3g})"}
+    for m in sorted(set(win.values())):
+        won = [k for k in names if win[k] == m]
+        if len(won) > 1:
+            return {"outcome": "shared", **out,
+                    "reason": f"module {m + 1} wins contexts {', '.join(won)}"}
+    if rel is not None:
+        worst = max(names, key=lambda k: rel[k])
+        if rel[worst] > ratio:
+            return {"outcome": "degraded", **out,
+                    "reason": f"context {worst}'s error is {rel[worst]:.3g}x its "
+                              f"single-module reference (limit {ratio}x)"}
+    return {"outcome": "retained", **out,
+            "reason": "each context has a module of its own ("
+                      + ", ".join(f"{k}: {win[k] + 1}" for k in names)
+                      + f") with lambda >= {level}"
+                      + ("" if rel is None else f" and error within {ratio}x its "
+                                                "single-module reference")}
+
+
+def engaged_modules(lambda_history, first_spare=1, level=0.5):
+    """Which spare modules a run recruited: a spare is engaged when its mean
+    responsibility over a set of training exceeded ``level`` (one half: it was the
+    module mainly expressed) in some set.
+
+    Parameters
+    ----------
+    lambda_history : array-like
+        Mean lambda per set of training, (sets, modules) (``lambda_history`` of
+        :func:`~symmotor.control.training.train`, blocks concatenated).
+    first_spare : int
+        Index of the first spare module (0-based; the modules before it were trained
+        before the run).
+    level : float
+        Set-mean responsibility a spare must exceed, in (0, 1).
+
+    Returns
+    -------
+    dict
+        ``engaged`` (1-based numbers of the engaged spares), ``count`` (how many) and
+        ``peak_lambda`` (every module's largest set-mean lambda, spares or not).
+
+    Examples
+    --------
+    >>> engaged_modules([[0.9, 0.1, 0.0, 0.0], [0.4, 0.55, 0.05, 0.0]])
+    {'engaged': [2], 'count': 1, 'peak_lambda': [0.9, 0.55, 0.05, 0.0]}
+    """
+    h = np.asarray(lambda_history, float)
+    if h.ndim != 2 or h.shape[0] < 1 or h.shape[1] < 1:
+        raise ValueError(f"lambda_history must be (sets, modules) with at least one set, "
+                         f"got shape {h.shape}")
+    if not 0 < level < 1:
+        raise ValueError(f"level must lie in (0, 1), got {level!r}")
+    if int(first_spare) != first_spare or not 0 <= first_spare <= h.shape[1]:
+        raise ValueError(f"first_spare must be a module index in [0, {h.shape[1]}], got "
+                         f"{first_spare!r}")
+    peak = h.max(axis=0)
+    engaged = [i + 1 for i in range(int(first_spare), h.shape[1]) if peak[i] > level]
+    return {"engaged": engaged, "count": len(engaged),
+            "peak_lambda": [float(p) for p in peak]}
 
 
 def _change(now, start):
