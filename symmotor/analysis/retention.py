@@ -167,8 +167,10 @@ def classify_contexts(lams, errors=None, references=None, level=0.9, ratio=1.25)
     >>> lams = {"a": [0.95, 0.05, 0.0], "b": [0.02, 0.96, 0.02], "c": [0.01, 0.04, 0.95]}
     >>> out = classify_contexts(lams, errors={"a": 3.0, "b": 4.0, "c": 5.0},
     ...                         references={"a": 3.0, "b": 4.0, "c": 3.0})
-    >>> out["outcome"], out["winners"], out["reason"]
-    ('degraded', {'a': 1, 'b': 2, 'c': 3}, "context c's error is 1.67x its single-module reference (limit 1.25x)")
+    >>> out["outcome"], out["winners"]
+    ('degraded', {'a': 1, 'b': 2, 'c': 3})
+    >>> print(out["reason"])
+    context c's error is 1.67x its single-module reference (limit 1.25x)
     """
     names = list(lams) if isinstance(lams, dict) else [str(k + 1) for k in range(len(lams))]
 

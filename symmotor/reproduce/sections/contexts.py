@@ -219,7 +219,8 @@ def three_contexts(ctx):
                     f"<= {RATIO}x", f"{c['validation_rms_mm']:.3g} / {refs[key]:.3g} "
                     f"({c['error_ratio']:.3g}x)")
             fp = c["stability"]
-            ctx.row(f"three_contexts [{name}] {key}: lambda cycle |multiplier|", "< 1",
+            ctx.row(f"three_contexts [{name}] {key}: lambda cycle map, leading multiplier "
+                    "(modulus)", "< 1",
                     f"{fp['multiplier_abs']:.3g}"
                     + ("" if fp["reliable"] else " (not reliable: see multiplier_error)"))
         ctx.row(f"three_contexts [{name}] spares engaged (peak lambda per module)", "-",
