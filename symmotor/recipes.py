@@ -16,6 +16,9 @@ Recipe
 4. ``ctrl = task3_controller(ik, seed, "pooled", checkpoint="out/checkpoints")`` is task
    3's start (task 1's module beside an empty one) under a gating strategy;
    :func:`two_module_task` also starts task 4.
+5. ``ctrl = pool_task(ik, seed, spares=3, checkpoint="out/checkpoints")`` is task 1's
+   module beside three empty spares, for several new contexts; the single-module
+   reference of another field is :func:`single_module_reference`.
 
 :func:`random_pair` (two small modules with seeded random weights) is the set-up of the
 examples and tests of the two-module analyses.
