@@ -26,7 +26,8 @@ def test_pool_task_start_is_task1_module_beside_empty_spares(quick_ik, tmp_path)
         assert m.fd.W.shape == task1.modules[0].fd.W.shape
     np.testing.assert_array_equal(
         ctrl.z, ctrl.strategy.initial_state(4, use=[float(task1.z[0])]))
-    assert ctrl.z[0] > 0 and not np.any(ctrl.z[1:])
+    use = ctrl.z[:4]   # the competent use (contextual inference keeps experience after it)
+    assert use[0] > 0 and not np.any(use[1:])
 
 
 def test_pool_task_with_one_spare_is_task3s_start(quick_ik, tmp_path):
