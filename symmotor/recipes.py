@@ -575,13 +575,15 @@ def single_module_reference(field, ik, seed=0, quick=False, checkpoint=None, pro
 
 
 def pool_task(ik, seed=0, quick=False, spares=3, strategy="contextual", checkpoint=None,
-              progress=None, lam0=None):
-    """A pool of modules: task 1's module beside ``spares`` empty ones, to meet several new
+              progress=None, lam0=None, spare="empty"):
+    """A pool of modules: task 1's module beside ``spares`` spare ones, to meet several new
     contexts.
 
     Module 1 is task 1's (trained by :func:`single_module_task` or loaded from its finished
-    checkpoint, as in :func:`two_module_task`), the spares are :func:`empty_module` of the
-    run's sizes with task 3's initial variance of an empty module (sigma^2 = 10). The
+    checkpoint, as in :func:`two_module_task`), the spares are :func:`empty_module` s of
+    the run's sizes (``spare="empty"``) or copies of module 1 (``spare="task1"``: a new
+    context's memory starts from the baseline, COIN's prior state), all with task 3's
+    initial variance of an empty module (sigma^2 = 10). The
     strategy's state starts from module 1's recorded competent use and none for the spares
     (:meth:`~symmotor.control.gating.Strategy.initial_state`).
 
@@ -605,6 +607,8 @@ def pool_task(ik, seed=0, quick=False, spares=3, strategy="contextual", checkpoi
         Initial responsibilities on the simplex (``spares + 1`` entries >= 0 summing to 1);
         default ``[0.9, 0.1, 0, ..., 0]`` (task 3's start, the first spare in the place
         of task 3's empty module).
+    spare : {"empty", "task1"}
+        What the spare modules start from.
 
     Returns
     -------
@@ -613,8 +617,8 @@ def pool_task(ik, seed=0, quick=False, spares=3, strategy="contextual", checkpoi
     Raises
     ------
     ValueError
-        For ``spares`` < 1 or ``lam0`` of the wrong length or off the simplex (checked
-        before anything trains).
+        For ``spares`` < 1, ``lam0`` of the wrong length or off the simplex, or an unknown
+        ``spare`` (checked before anything trains).
 
     Examples
     --------
@@ -623,7 +627,7 @@ def pool_task(ik, seed=0, quick=False, spares=3, strategy="contextual", checkpoi
     ...     ctrl = pool_task(controller_ik(tmp, quick=True), quick=True, checkpoint=tmp)
     >>> ctrl.n, ctrl.lam.tolist(), ctrl.sig2[1:].tolist(), ctrl.strategy.name
     (4, [0.9, 0.1, 0.0, 0.0], [10.0, 10.0, 10.0], 'contextual')
-    >>> bool(ctrl.z[0] > 0), ctrl.z[1:].tolist()
+    >>> bool(ctrl.z[0] > 0), ctrl.z[1:4].tolist()   # module 1's competent use, none after
     (True, [0.0, 0.0, 0.0])
     >>> pool_task(None, spares=2, lam0=[0.5, 0.5])
     Traceback (most recent call last):
@@ -632,6 +636,8 @@ def pool_task(ik, seed=0, quick=False, spares=3, strategy="contextual", checkpoi
     """
     if isinstance(spares, bool) or int(spares) != spares or spares < 1:
         raise ValueError(f"pool_task: spares must be an integer >= 1, got {spares!r}")
+    if spare not in ("empty", "task1"):
+        raise ValueError(f"pool_task: spare must be 'empty' or 'task1', got {spare!r}")
     n = int(spares) + 1
     lam = np.r_[0.9, 0.1, np.zeros(n - 2)] if lam0 is None else None
     if lam is None:
@@ -647,7 +653,8 @@ def pool_task(ik, seed=0, quick=False, spares=3, strategy="contextual", checkpoi
                              f"got {lam0!r}")
     m1, s1, use = _task1_start(ik, seed, quick, checkpoint, progress)
     strategy = get_strategy(strategy)
-    mods = [m1] + [empty_module(*sizes(quick)) for _ in range(n - 1)]
+    mods = [m1] + [empty_module(*sizes(quick)) if spare == "empty" else copy.deepcopy(m1)
+                   for _ in range(n - 1)]
     ctrl = task_controller(mods, ik, lam.tolist(), [s1] + [10.0] * (n - 1), strategy)
     ctrl.z = strategy.initial_state(n, use=[use])
     return ctrl

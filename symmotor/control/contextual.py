@@ -16,30 +16,35 @@ probability of that context, filtered by the continuous HMM of
 
 Equations
 ---------
-The state ``z = [u, w]`` holds each module's competent use ``u_i`` (seconds,
+The state ``z = [u, w, r]`` holds each module's competent use ``u_i`` (seconds,
 :func:`~symmotor.control.gating.competent_use`, as in
-:class:`~symmotor.control.gating.Consolidating`) and its recent experience ``w_i``
-(seconds of responsibility, forgotten over ``memory`` seconds). With ``o`` the
+:class:`~symmotor.control.gating.Consolidating`), its recent experience ``w_i`` (seconds of
+responsibility, forgotten over ``memory`` seconds) and its whole experience ``r_i``
+(seconds of responsibility). With ``o`` the
 observation flag (``observed``: 0 on error-clamp trials, where the wall holds the hand
 on the path and the errors do not measure the perturbation, 1 otherwise)::
 
     dlam_i = o kappa lam_i (ebar - e_i) + q (pi_i - lam_i)         (the HMM filter)
     pi_i   = (w_i + a f_i) / sum_j (w_j + a f_j)                    (the prior)
-    f_i    = v_i prod_{j<i} (1 - v_j),   v_i = exp(-u_i / engage_use)
+    f_i    = v_i prod_{j<i} (1 - v_j),   v_i = exp(-r_i / engage_use)
     e_i    = sq_err_i / (2 s_i) + log s_i                           (the likelihood)
     s_i    = v_i sig2_i + (1 - v_i) (k sigbar^2 + u_i sig2_i) / (k + u_i)
-    du_i   = o lam_i c_i,   dw_i = o lam_i - w_i / memory,   dsig2_i = o (5.6)
+    du_i   = o lam_i c_i,   dw_i = o lam_i - w_i / memory,   dr_i = o lam_i,
+    c_i    = exp(-sq_err_i / (2 surprise sig2_i)),   dsig2_i = o (5.6)
 
-``v_i`` is 1 for a spare module (no competent use yet) and 0 for an engaged one; ``f``
+``v_i`` is 1 for a spare module (never responsible yet) and 0 for an engaged one; ``f``
 marks the first spare of the pool, the only one the prior offers for a new context (mass
 ``a``, the ``concentration``), so spares are engaged one at a time and the pool is capped
 by the number of modules. A spare is judged by the variance it was given (``sig2_i``,
 10 for an empty module: a broad prior predictive), so it takes the responsibility only
 when the engaged modules explain the data worse than that; an engaged module by the
 pooled estimate of :class:`~symmotor.control.gating.Pooled` (``k`` = ``usage_scale``,
-``sigbar^2 = sum_j lam_j sig2_j``). Learning is gated as in ``Pooled``
-(``lam_i ** gate_power`` over the consolidation factor of ``u_i``) and switched off where
-``o = 0`` (no state feedback, no update of the memories, as in COIN). ``q`` is the
+``sigbar^2 = sum_j lam_j sig2_j``). A module is competent (``c_i`` near 1) where its
+errors are within its own noise level (``surprise`` times its variance; unlike
+:func:`~symmotor.control.gating.competence`'s fixed scale, this holds for a module whose
+noise is large). Learning is gated by ``lam_i ** gate_power / (1 + (1 - c_i) u_i /
+protect)`` (a module learns slowly what it does not explain, in proportion to its
+competent use) and switched off where ``o = 0`` (no state feedback, no update of the memories, as in COIN). ``q`` is the
 switch rate (``GatingParams.switch_rate``: the stickiness is ``1 - q dt`` per step).
 
 Where the errors are uninformative (``o = 0``, or equal errors), lambda relaxes to ``pi``
@@ -60,8 +65,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from symmotor.control.gating import (Pooled, competence, neg_log_likelihood,
-                                     pooled_variance, register_strategy, usage_start)
+from symmotor.control.gating import (Pooled, neg_log_likelihood, pooled_variance,
+                                     register_strategy, usage_start)
 from symmotor.model.params import check_positive
 
 __all__ = ["Contextual"]
@@ -79,13 +84,16 @@ class Contextual(Pooled):
     concentration : float
         ``a`` [s]: the prior weight of a new context (the first spare module).
     engage_use : float
-        Competent use [s] over which a spare module becomes engaged (``v = exp(-u /
+        Responsibility [s] over which a spare module becomes engaged (``v = exp(-r /
         engage_use)``).
     memory : float
         Time constant [s] over which experience is forgotten in the prior.
     protect : float
         Consolidation scale [s]: a module learns data it misses at the rate
         ``lam ** gate_power / (1 + (1 - c) u / protect)``.
+    surprise : float
+        Errors up to ``surprise`` times a module's variance count as explained
+        (competence ``c = exp(-sq_err / (2 surprise sig2))``).
     **constants
         Fields of :class:`~symmotor.control.gating.GatingParams`.
     """
@@ -94,42 +102,45 @@ class Contextual(Pooled):
     reads_observed = True
 
     def __init__(self, params=None, concentration=10.0, engage_use=5.0, memory=100.0,
-                 protect=150.0, **constants):
+                 protect=150.0, surprise=4.0, **constants):
         super().__init__(params, **constants)
         for key, value in (("concentration", concentration), ("engage_use", engage_use),
-                           ("memory", memory), ("protect", protect)):
+                           ("memory", memory), ("protect", protect),
+                           ("surprise", surprise)):
             check_positive(key, value)
         self.concentration = float(concentration)
         self.engage_use = float(engage_use)
         self.memory = float(memory)
         self.protect = float(protect)
+        self.surprise = float(surprise)
 
     # -- the state --------------------------------------------------------------------
     def n_state(self, n):
-        """Competent use and recent experience per module: ``2 n``."""
-        return 2 * n
+        """Competent use, recent and whole experience per module: ``3 n``."""
+        return 3 * n
 
     def initial_state(self, n, use=None):
-        """``[u, w]``: the competent use ``use`` of the first modules
-        (:func:`~symmotor.control.gating.usage_start`) and the experience of continuous
-        use over that time, ``memory (1 - exp(-u / memory))``.
+        """``[u, w, r]``: the competent use ``use`` of the first modules
+        (:func:`~symmotor.control.gating.usage_start`), the recent experience of
+        continuous use over that time, ``memory (1 - exp(-u / memory))``, and the whole
+        experience ``u``.
 
         Examples
         --------
         >>> Contextual(memory=100.0).initial_state(2, use=[450.0]).round(2).tolist()
-        [450.0, 0.0, 98.89, 0.0]
+        [450.0, 0.0, 98.89, 0.0, 450.0, 0.0]
         """
         u = usage_start(n, use)
-        return np.concatenate([u, self.memory * (1 - np.exp(-u / self.memory))])
+        return np.concatenate([u, self.memory * (1 - np.exp(-u / self.memory)), u])
 
     @staticmethod
     def _parts(z):
-        n = z.numel() // 2
-        return z[:n], z[n:]
+        n = z.numel() // 3
+        return z[:n], z[n:2 * n], z[2 * n:]
 
     def spare(self, z):
-        """``v_i = exp(-u_i / engage_use)``: 1 for a spare module, 0 for an engaged one."""
-        return ca.exp(-self._parts(z)[0] / self.engage_use)
+        """``v_i = exp(-r_i / engage_use)``: 1 for a spare module, 0 for an engaged one."""
+        return ca.exp(-self._parts(z)[2] / self.engage_use)
 
     def newcomer(self, z):
         """``f_i = v_i prod_{j<i} (1 - v_j)``: the first spare module of the pool."""
@@ -155,10 +166,15 @@ class Contextual(Pooled):
         shrunk = (k * pooled_variance(lam, sig2) + u * sig2) / (k + u)
         return neg_log_likelihood(sq_err, v * sig2 + (1 - v) * shrunk)
 
-    def _z_rate(self, lam, z, sq_err, observed):
+    def competence(self, sq_err, sig2):
+        """``c_i = exp(-sq_err_i / (2 surprise sig2_i))``: the errors against the module's
+        own noise level."""
+        return ca.exp(-sq_err / (2 * self.surprise * sig2))
+
+    def _z_rate(self, lam, z, sq_err, sig2, observed):
         w = self._parts(z)[1]
-        return ca.vertcat(observed * lam * competence(sq_err, self.params),
-                          observed * lam - w / self.memory)
+        return ca.vertcat(observed * lam * self.competence(sq_err, sig2),
+                          observed * lam - w / self.memory, observed * lam)
 
     def rates(self, lam, sig2, sq_err, z, cue, observed=1):
         """Rates of the HMM filter (evidence only where ``observed``), of (5.6) and of
@@ -168,7 +184,7 @@ class Contextual(Pooled):
         dlam = (observed * p.kappa * lam * (ca.dot(lam, e) - e)
                 + p.switch_rate * (self.prior(lam, z, cue) - lam))
         return (dlam, observed * self.variance_rate(lam, sig2, sq_err, z),
-                self._z_rate(lam, z, sq_err, observed))
+                self._z_rate(lam, z, sq_err, sig2, observed))
 
     def step(self, lam, sig2, sq_err, z, cue, dt, observed=1):
         """The discrete HMM forward filter over ``dt`` (as
@@ -180,7 +196,7 @@ class Contextual(Pooled):
         post = mixed * ca.exp(-observed * p.kappa * dt * (e - ca.mmin(e)))
         dsig2 = observed * self.variance_rate(lam, sig2, sq_err, z)
         return (post / ca.sum1(post), sig2 + dt * dsig2,
-                z + dt * self._z_rate(lam, z, sq_err, observed))
+                z + dt * self._z_rate(lam, z, sq_err, sig2, observed))
 
     def learning_gain(self, lam, z, sq_err, sig2, observed=1):
         """``lam ** gate_power / (1 + (1 - c) u / protect)``, off where not

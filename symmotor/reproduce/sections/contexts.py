@@ -38,8 +38,12 @@ RE_EXPOSURE = 48
 #: Strategies run by default, in report order.
 STRATEGIES = ("contextual", "pooled")
 
-#: Spare (empty) modules beside task 1's by default.
+#: Spare modules beside task 1's by default.
 SPARES = 3
+
+#: What the spares start from by default (``--set spare=empty|task1``;
+#: :func:`~symmotor.recipes.pool_task`).
+SPARE = "empty"
 
 #: Outcome limits: a winner's mean lambda and its error against the context's reference.
 LEVEL, RATIO = 0.9, 1.25
@@ -50,7 +54,13 @@ def _check_spares(key, value):
         raise ValueError("must be an integer >= 1")
 
 
+def _check_spare(key, value):
+    if value not in ("empty", "task1"):
+        raise ValueError("must be 'empty' or 'task1'")
+
+
 option("spares", _check_spares)
+option("spare", _check_spare)
 
 
 def schedule(ctx):
@@ -155,7 +165,7 @@ def figure(blocks, lam, control, title):
 
 
 @section("three_contexts", title="Three contexts in a non-periodic order, a pool of modules",
-         order=58, options=("strategy", "gating.*", "spares"), after=("task1", "task2"))
+         order=58, options=("strategy", "gating.*", "spares", "spare"), after=("task1", "task2"))
 def three_contexts(ctx):
     """Task 1's module and ``--set spares=N`` empty modules (3) meet blocks of the null
     field and the curl fields of +40 and -40 N s/m (:data:`SCHEDULE`), with each strategy
@@ -176,7 +186,8 @@ def three_contexts(ctx):
     def run(name):  # one strategy: the protocol, the evaluation, the control session
         w0 = time.time()
         ctrl = pool_task(ik_model(ctx), ctx.seed, ctx.quick, spares, strategy_for(ctx, name),
-                         checkpoint=checkpoints(ctx), progress=ctx.progress)
+                         checkpoint=checkpoints(ctx), progress=ctx.progress,
+                         spare=ctx.options.get("spare", SPARE))
         control = ctrl.replace()
         lam, first, last, sim = _train(ctrl, _protocol(ctx, blocks), ctx)
         contexts, detail = evaluate(ctrl, refs)
