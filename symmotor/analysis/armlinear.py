@@ -715,11 +715,13 @@ def propose_step_sizes(ctrl, points, field=None, margin=0.5, fd_fraction=0.076):
 
     Notes
     -----
-    The limit is the loop's at rest. Along a reach the learned weights can destabilise the
+    The limit is the loop's at rest, where the measured and the desired hand velocity are
+    both zero: it is the same for either ``params.id_velocity``. Along a reach the learned weights can destabilise the
     arm through the inverse nets' hand-velocity input at smaller steps than this (a
     property of what was learned, not of the step alone):
     :func:`symmotor.analysis.reach.reach_stability` tells, and
-    ``train(..., monitor=ReachMonitor())`` flags such reaches while training runs.
+    ``train(..., monitor=ReachMonitor())`` flags such reaches while training runs;
+    ``ControllerParams(id_velocity="desired")`` removes that path.
 
     Examples
     --------

@@ -129,7 +129,9 @@ class AtRestProblem:
     args : tuple
         ``(xd, xdd_d, Wk, hyper, target)`` (the 5 inputs after ``X``): home, zero desired
         acceleration, the inverse kinematic weights, the hyper-parameters (learning and
-        gating on) and the reach's ``(start, goal) = (home, home)``.
+        gating on) and the reach's ``(start, goal) = (home, home)``; with
+        ``params.id_velocity == "desired"`` also ``xd_dot`` = 0 (the desired velocity the
+        inverse nets see).
     home : ndarray
         Home hand position [m].
     q_home : ndarray
@@ -195,6 +197,8 @@ def at_rest_problem(ctrl: Controller, home=None, field=None, frozen=()):
     Wk = ctrl.ik.W if ctrl.ik is not None else np.zeros((0, 0))
     args = (home, np.zeros(2), Wk, ctrl.hyper(field, learn=True, gate=True),
             np.r_[home, home])
+    if ctrl.params.id_velocity == "desired":   # the inverse nets see x_d's velocity: 0
+        args += (np.zeros(2),)
     q_home = Arm(ctrl.arm_params).ik(home)
     return AtRestProblem(ctrl, F, layout, args, home, np.asarray(q_home, float),
                          tuple(frozen))
@@ -218,7 +222,9 @@ def observation_function(ctrl: Controller, layout: StateLayout):
     -------
     C : casadi.Function
         ``(X, xd, Wk) -> (c, g_id, g_fd)``; ``g_id``, ``g_fd`` are the activation vectors
-        of module 1's inverse and forward nets (shared grids) at ``X``.
+        of module 1's inverse and forward nets (shared grids) at ``X``. With
+        ``params.id_velocity == "desired"`` the inverse nets see the desired velocity of
+        the constant ``xd``, zero.
     blocks : dict
         Name -> slice of ``c``: ``arm``, ``lambda``, ``sigma2``, ``z``, ``u``,
         ``xdd_hat1``...
@@ -227,7 +233,7 @@ def observation_function(ctrl: Controller, layout: StateLayout):
     xd = ca.MX.sym("xd", 2)
     Wk = ca.MX.sym("Wk", *(ctrl.ik.W.shape if ctrl.ik is not None else (0, 0)))
     s, Ws, Vs, lam, sig2, z = layout.unpack(X, ctrl)
-    u, x, xdot, g_id = ctrl.command(s[:2], s[2:], xd, Ws, lam, Wk)
+    u, x, xdot, g_id = ctrl.command(s[:2], s[2:], xd, Ws, lam, Wk, ca.DM.zeros(2))
     fd_in = ca.vertcat(x, xdot, u)
     g_fd = [m.fd.grid.activations(fd_in) for m in ctrl.modules]
     est = [ca.mtimes(Vs[i], g_fd[i]) for i in range(ctrl.n)]

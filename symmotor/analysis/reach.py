@@ -20,6 +20,10 @@ loop is ``d(ds)/dt = J(t) ds`` with
    input held (``"velocity"``), and with the learned inverse weights removed
    (``"inverse_model"``, ``W_i = 0``).
 
+A controller whose inverse nets see the desired velocity
+(``ControllerParams(id_velocity="desired")``) has no velocity path: its loop is
+``J = df/ds|_u + df/du du/dx dx/ds``, and the ``"velocity"`` cut leaves it unchanged.
+
 Each ``J`` is formed by CasADi AD from the controller's own equations
 (:meth:`~symmotor.control.controller.Controller.net_command` and the plant): the sum of
 the three paths equals the Jacobian of
@@ -114,10 +118,15 @@ class ReachStability:
 
 class _ReachModel:
     """The loop Jacobians of one controller's equations in one field, by AD:
-    ``(s, x_d, target, lam, W...) -> (J, J_position_cut, J_velocity_cut)``."""
+    ``(s, x_d, xdot_d, target, lam, W...) -> (J, J_position_cut, J_velocity_cut)``.
+
+    The inverse nets' velocity input is the measured hand velocity, or with
+    ``params.id_velocity == "desired"`` the desired one ``xdot_d``: then it feeds nothing
+    back and the velocity-cut loop is the full loop."""
 
     def __init__(self, ctrl, p_field):
         S, XD, TG = ca.SX.sym("s", 4), ca.SX.sym("x_d", 2), ca.SX.sym("target", 4)
+        XDV = ca.SX.sym("xdot_d", 2)
         X_in, V_in = ca.SX.sym("x_in", 2), ca.SX.sym("xdot_in", 2)
         lam = ca.SX.sym("lam", ctrl.n)
         Ws = [ca.SX.sym(f"W{i}", *m.id.W.shape) for i, m in enumerate(ctrl.modules)]
@@ -131,21 +140,28 @@ class _ReachModel:
         via_x = ca.mtimes(ca.jacobian(f, X_in), ca.jacobian(x, S))
         via_v = ca.mtimes(ca.jacobian(f, V_in), ca.jacobian(xdot, S))
         outs = [plant_part + via_x + via_v, plant_part + via_v, plant_part + via_x]
-        outs = [ca.substitute(o, ca.vertcat(X_in, V_in), ca.vertcat(x, xdot)) for o in outs]
-        self.function = ca.Function("reach_loop", [S, XD, TG, lam, *Ws], outs)
+        if ctrl.params.id_velocity == "desired":   # the nets see xdot_d, not the state
+            outs = [plant_part + via_x, plant_part, plant_part + via_x]
+            fed = ca.vertcat(x, XDV)
+        else:
+            fed = ca.vertcat(x, xdot)
+        outs = [ca.substitute(o, ca.vertcat(X_in, V_in), fed) for o in outs]
+        self.function = ca.Function("reach_loop", [S, XD, XDV, TG, lam, *Ws], outs)
         self.arm, self.duration = Arm(ctrl.arm_params), float(ctrl.move.duration)
 
     def desired(self, a, b, time):
-        """The desired state ``(q_d, dq_d)`` and hand position at ``time``."""
+        """The desired state ``(q_d, dq_d)``, hand position and hand velocity at
+        ``time``."""
         pos, vel, _ = min_jerk(np.atleast_1d(time), a, b, self.duration)
         q = self.arm.ik(pos[0])
-        return np.r_[q, np.linalg.solve(self.arm.jacobian(q), vel[0])], pos[0]
+        return np.r_[q, np.linalg.solve(self.arm.jacobian(q), vel[0])], pos[0], vel[0]
 
     def jacobians(self, ctrl, a, b, time):
         """``[J, J_position_cut, J_velocity_cut]`` at the desired state at ``time``."""
-        s, x_d = self.desired(a, b, time)
+        s, x_d, v_d = self.desired(a, b, time)
         W = [m.id.W for m in ctrl.modules]
-        return [np.asarray(m) for m in self.function(s, x_d, np.r_[a, b], ctrl.lam, *W)]
+        return [np.asarray(m) for m in self.function(s, x_d, v_d, np.r_[a, b], ctrl.lam,
+                                                     *W)]
 
     def frozen(self, ctrl, a, b, times):
         """Eigenvalues (largest real part first) and the largest real parts with each
@@ -153,12 +169,13 @@ class _ReachModel:
         ev_all, cut = [], {k: -np.inf for k in FEEDBACK_PATHS}
         W, W0 = [m.id.W for m in ctrl.modules], [np.zeros_like(m.id.W) for m in ctrl.modules]
         for ti in times:
-            s, x_d = self.desired(a, b, ti)
+            s, x_d, v_d = self.desired(a, b, ti)
             tg = np.r_[a, b]
-            full, no_x, no_v = (np.asarray(m) for m in self.function(s, x_d, tg, ctrl.lam, *W))
+            full, no_x, no_v = (np.asarray(m) for m in
+                                self.function(s, x_d, v_d, tg, ctrl.lam, *W))
             ev = np.linalg.eigvals(full)
             ev_all.append(ev[np.argsort(-ev.real)])
-            zero = np.asarray(self.function(s, x_d, tg, ctrl.lam, *W0)[0])
+            zero = np.asarray(self.function(s, x_d, v_d, tg, ctrl.lam, *W0)[0])
             for k, J in zip(FEEDBACK_PATHS, (no_x, no_v, zero)):
                 cut[k] = max(cut[k], float(np.linalg.eigvals(J).real.max()))
         return np.array(ev_all), cut

@@ -49,7 +49,8 @@ def rest_function(ctrl, lam=None, field=None, home=None, parameter="b_c", scale=
 
     ``x`` is the arm state ``(theta, theta_dot)`` and ``F`` the arm rows of (8.1) from the
     controller's :meth:`~symmotor.control.controller.Controller.arm_rhs` with the inverse
-    models' weights held, ``x_d`` = home. With ``lam=None`` the parameter is the blend
+    models' weights held, ``x_d`` = home (its velocity zero, which inverse nets that see
+    the desired velocity, ``params.id_velocity="desired"``, are fed). With ``lam=None`` the parameter is the blend
     ``s``: ``lambda = (1 - s, s)`` for two modules, or ``(1 - s) a + s b`` for
     ``blend=(a, b)``, in the field ``field``; otherwise ``lambda`` is fixed and the
     parameter sets the field parameter ``parameter`` to ``scale p``.
@@ -116,7 +117,7 @@ def rest_function(ctrl, lam=None, field=None, home=None, parameter="b_c", scale=
     Ws = [ca.DM(m.id.W) for m in ctrl.modules]
     Wk = ca.DM(ctrl.ik.W) if ctrl.ik is not None else ca.DM.zeros(0, 0)
     sdot, _ = ctrl.arm_rhs(x, ca.DM(home), Ws, lam_x, Wk, ca.vertcat(*pf),
-                           ca.DM(np.r_[home, home]))
+                           ca.DM(np.r_[home, home]), ca.DM.zeros(2))  # x_d at rest
     return ca.Function("rest", [x, p], [sdot], ["x", "p"], ["xdot"])
 
 

@@ -42,11 +42,12 @@ from symmotor.model.arm import Arm
 from symmotor.model.params import MoveParams, check_finite
 from symmotor.model.plant import Plant
 from symmotor.model.simulate import rk4
-from symmotor.model.trajectory import min_jerk_expr
+from symmotor.model.trajectory import min_jerk, min_jerk_expr
 from symmotor.networks.rbf import RBFNet, online_update, step_size
 from symmotor.kernel.build import compiled, kernel_mode
 
-__all__ = ["ControllerParams", "Module", "Controller", "HYPER", "DIAG", "N_DIAG"]
+__all__ = ["ControllerParams", "Module", "Controller", "HYPER", "DIAG", "N_DIAG",
+           "ID_VELOCITY"]
 
 #: Rows of the per-step diagnostics by name; the responsibilities follow (``N_DIAG`` on).
 DIAG = {"x": slice(0, 2), "xd": slice(2, 4), "xdd": slice(4, 6), "xdd_hat": slice(6, 8),
@@ -61,6 +62,9 @@ _NET_INPUTS = {kind: np.r_[tuple(DIAG[k] for k in keys)]
 #: Learning and gating entries of the run-time hyper-parameter vector of the compiled
 #: step; the plant's field parameters follow them (:attr:`Controller.hyper_names`).
 HYPER = ("alpha_id", "alpha_fd", "tol_id", "ramp_id", "tol_fd", "ramp_fd", "gate_on", "cue")
+
+#: The choices of :attr:`ControllerParams.id_velocity`, the default first.
+ID_VELOCITY = ("measured", "desired")
 
 #: Largest magnitude of any state, weight or diagnostic of a move that is not divergence:
 #: beyond it a square (an error norm, the gating's input) overflows.
@@ -102,6 +106,31 @@ class ControllerParams:
         tasks) or the distal supervised teacher (7.6) through the forward models.
     substeps : int
         RK4 steps per 5 ms interval (1).
+    id_velocity : {"measured", "desired"}
+        The hand velocity the inverse nets see, ``psi_i(x, v, x_d)``: the measured hand
+        velocity ``xdot`` (default, the thesis's controller (5.8)) or the desired
+        (minimum-jerk) velocity ``xdot_d`` of the reach at the same instant (every RK4
+        stage at its own time). With ``"desired"`` the inverse nets feed back the hand
+        position only; their velocity input is the planned one, as feedback-error
+        learning was first written: the inverse model is driven by the desired
+        trajectory and the feedback controller's command is its teacher (Kawato,
+        Furukawa and Suzuki 1987, Biol. Cybern. 57:169-185; Kawato and Gomi 1992, Biol.
+        Cybern. 68:95-103). The forward nets and the feedback error are unchanged.
+
+    Raises
+    ------
+    ValueError
+        For a negative or non-finite constant, or a choice outside its set (the message
+        names the value and the allowed ones).
+
+    Examples
+    --------
+    >>> ControllerParams(id_velocity="desired").id_velocity
+    'desired'
+    >>> ControllerParams(id_velocity="planned")
+    Traceback (most recent call last):
+    ...
+    ValueError: id_velocity must be one of 'measured', 'desired', got 'planned'
     """
 
     alpha_id: float = 0.01
@@ -113,6 +142,7 @@ class ControllerParams:
     fd_error: str = "blended"
     id_rule: str = "feedback"
     substeps: int = 1
+    id_velocity: str = "measured"
 
     def __post_init__(self):
         for name in ("alpha_id", "alpha_fd", "tol_id", "ramp_id", "tol_fd", "ramp_fd"):
@@ -125,6 +155,9 @@ class ControllerParams:
             raise ValueError(f"id_rule must be 'feedback' or 'distal', got {self.id_rule!r}")
         if int(self.substeps) != self.substeps or self.substeps < 1:
             raise ValueError(f"substeps must be an integer >= 1, got {self.substeps!r}")
+        if self.id_velocity not in ID_VELOCITY:
+            raise ValueError(f"id_velocity must be one of "
+                             f"{', '.join(map(repr, ID_VELOCITY))}, got {self.id_velocity!r}")
 
 
 @dataclass
@@ -311,14 +344,28 @@ class Controller:
                 cache[grid] = grid.activations(inp)
         return [cache[getattr(m, kind).grid] for m in self.modules]
 
-    def command(self, q, dq, xd, Ws, lam, Wk):
-        """Motor command (5.8): returns ``u, x, xdot, g_id`` (g_id: the inverse models'
-        activations, one per module)."""
+    def command(self, q, dq, xd, Ws, lam, Wk, xd_dot=None):
+        """Motor command (5.8): returns ``u, x, xdot, g_id`` (``x``, ``xdot``: the measured
+        hand; ``g_id``: the inverse models' activations, one per module).
+
+        ``xd_dot`` is the desired hand velocity at the same instant: the inverse nets'
+        velocity input when ``params.id_velocity == "desired"`` (required then; unused
+        otherwise, when the nets see the measured ``xdot``)."""
         p = self.arm_params
         x = arm_mod.fk(q, p)
         xdot = ca.mtimes(arm_mod.jacobian(q, p), dq)
-        u, g_id = self.net_command(x, xdot, xd, Ws, lam, Wk)
+        u, g_id = self.net_command(x, self._id_velocity(xdot, xd_dot), xd, Ws, lam, Wk)
         return u, x, xdot, g_id
+
+    def _id_velocity(self, xdot, xd_dot):
+        """The inverse nets' velocity input: ``xdot`` (measured) or ``xd_dot`` (desired),
+        by ``params.id_velocity``."""
+        if self.params.id_velocity == "measured":
+            return xdot
+        if xd_dot is None:
+            raise ValueError("params.id_velocity='desired': the inverse nets' velocity "
+                             "input is the desired hand velocity; pass xd_dot")
+        return xd_dot
 
     def net_command(self, x, xdot, xd, Ws, lam, Wk):
         """Motor command (5.8) from the inverse nets' inputs: the hand position ``x``, its
@@ -332,13 +379,14 @@ class Controller:
             u = u + lam[i] * ca.mtimes(Ws[i], g_id[i])
         return u, g_id
 
-    def arm_rhs(self, s, xd, Ws, lam, Wk, p_field, target):
+    def arm_rhs(self, s, xd, Ws, lam, Wk, p_field, target, xd_dot=None):
         """Arm state derivative under the motor command: the plant (4.11) with its field
-        at parameters ``p_field`` on the reach ``target = (start, goal)``.
+        at parameters ``p_field`` on the reach ``target = (start, goal)``; ``xd_dot``, the
+        desired hand velocity, as in :meth:`command`.
 
         Returns ``(sdot, (u, x, xdot, g_id))``.
         """
-        cmd = self.command(s[:2], s[2:], xd, Ws, lam, Wk)
+        cmd = self.command(s[:2], s[2:], xd, Ws, lam, Wk, xd_dot)
         sdot = self.plant.rhs(s, cmd[0], p_field, target[:2], target[2:])[0]
         return sdot, cmd
 
@@ -347,7 +395,8 @@ class Controller:
         the field's parameter vector."""
         return dict(zip(HYPER, ca.vertsplit(hyper[:len(HYPER)]))), hyper[len(HYPER):]
 
-    def learning_rates(self, s, xd, xdd_d, Ws, Vs, lam, sig2, z, Wk, hyper, target):
+    def learning_rates(self, s, xd, xdd_d, Ws, Vs, lam, sig2, z, Wk, hyper, target,
+                       xd_dot=None):
         """Continuous-time rates of every learned quantity at one instant.
 
         Returns ``(dW, dV, dlam, dsig2, dz, diag)`` where ``dW[i] = (c, g)`` and
@@ -359,12 +408,16 @@ class Controller:
         ``dt`` is the thesis's 5 ms update, and diagnostics ``[x, x_d, xdd, xdd_hat, u, xdot, sq_err]``
         (``sq_err``: each module's squared prediction error).
         ``xdd_d`` is the desired hand acceleration (used by the distal teacher only);
-        ``target`` the reach's ``(start, goal)`` (for fields that depend on the path).
+        ``target`` the reach's ``(start, goal)`` (for fields that depend on the path);
+        ``xd_dot`` the desired hand velocity (the inverse nets' velocity input when
+        ``params.id_velocity == "desired"``, see :meth:`command`). The diagnostics' ``xdot``
+        and the forward nets' input are the measured hand velocity in either setting.
         """
         cp, p, dt = self.params, self.arm_params, self.move.dt
         h, p_field = self.split_hyper(hyper)
         q, dq = s[:2], s[2:]
-        sdot, (u, x, xdot, g_id) = self.arm_rhs(s, xd, Ws, lam, Wk, p_field, target)
+        sdot, (u, x, xdot, g_id) = self.arm_rhs(s, xd, Ws, lam, Wk, p_field, target,
+                                                xd_dot)
         xdd = arm_mod.hand_accel(q, dq, sdot[2:], p)
         fd_in = ca.vertcat(x, xdot, u)
         g_fd = self._activations("fd", fd_in)
@@ -418,9 +471,15 @@ class Controller:
         hyper = ca.MX.sym("hyper", len(self.hyper_names))
         x0, xf = target[:2], target[2:]
         xd_of = lambda tt: min_jerk_expr(tt, x0, xf, mv.duration)[0]  # noqa: E731
+
+        def xdv_of(tt):  # in the graph only when the inverse nets see it
+            if cp.id_velocity == "measured":
+                return None
+            return min_jerk_expr(tt, x0, xf, mv.duration)[1]
         xdd_d = min_jerk_expr(t, x0, xf, mv.duration)[2]
         dW, dV, dlam, dsig2, dz, diag = self.learning_rates(s, xd_of(t), xdd_d, Ws, Vs, lam,
-                                                            sig2, z, Wk, hyper, target)
+                                                            sig2, z, Wk, hyper, target,
+                                                            xdv_of(t))
         dt = mv.dt
         Ws2 = [online_update(W, g, c, dt) for W, (c, g) in zip(Ws, dW)]
         Vs2 = [online_update(V, g, c, dt) for V, (c, g) in zip(Vs, dV)]
@@ -434,7 +493,7 @@ class Controller:
         sig2_2 = sig2 + dt * dsig2
         # RK4 for the arm with the updated weights and responsibilities.
         f = lambda ss, tt: self.arm_rhs(ss, xd_of(tt), Ws2, lam2, Wk, p_field,  # noqa: E731
-                                        target)[0]
+                                        target, xdv_of(tt))[0]
         sk = rk4(f, s, t, dt / cp.substeps, cp.substeps)
         ins = [s, *Ws, *Vs, lam, sig2, z, t, target, Wk, hyper]
         outs = [sk, *Ws2, *Vs2, lam2, sig2_2, z2, ca.vertcat(diag[:N_DIAG], lam)]
@@ -664,6 +723,10 @@ class Controller:
         diag = out[-1]
         for kind, rows in _NET_INPUTS.items():  # inputs outside a net's domain: counted,
             u, masks = diag[rows].T, {}          # not clipped (once per distinct grid)
+            if kind == "id" and self.params.id_velocity == "desired":
+                u = u.copy()   # the inverse nets saw the desired velocity
+                u[:, 2:4] = min_jerk(np.arange(self.move.n_steps) * self.move.dt, start,
+                                     goal, self.move.duration)[1]
             for m in self.modules:
                 net = getattr(m, kind)
                 if net.grid not in masks:

@@ -103,7 +103,10 @@ def coupled_function(ctrl: Controller, frozen=()):
         ``(X, xd, xdd_d, Wk, hyper, target) -> Xdot`` (``xdd_d``, the desired hand
         acceleration, matters for the distal teacher only); ``hyper`` in the order of
         :attr:`~symmotor.control.controller.Controller.hyper_names`; ``target`` the reach's
-        ``(start, goal)``, seen only by fields that depend on the path.
+        ``(start, goal)``, seen only by fields that depend on the path. With
+        ``ctrl.params.id_velocity == "desired"`` a seventh input ``xd_dot``, the desired
+        hand velocity the inverse nets see, follows ``target`` (zero for a constant
+        ``xd``).
     layout : StateLayout
     """
     layout = StateLayout.of(ctrl)
@@ -116,16 +119,20 @@ def coupled_function(ctrl: Controller, frozen=()):
     hyper = ca.MX.sym("hyper", len(ctrl.hyper_names))
     target = ca.MX.sym("target", 4)
     Wk = ca.MX.sym("Wk", *(ctrl.ik.W.shape if ctrl.ik is not None else (0, 0)))
+    desired = ctrl.params.id_velocity == "desired"
+    xd_dot = ca.MX.sym("xd_dot", 2) if desired else None
     s, Ws, Vs, lam, sig2, z = layout.unpack(X, ctrl)
     dW, dV, dlam, dsig2, dz, _ = ctrl.learning_rates(s, xd, xdd_d, Ws, Vs, lam, sig2, z, Wk,
-                                                     hyper, target)
-    sdot, _ = ctrl.arm_rhs(s, xd, Ws, lam, Wk, ctrl.split_hyper(hyper)[1], target)
+                                                     hyper, target, xd_dot)
+    sdot, _ = ctrl.arm_rhs(s, xd, Ws, lam, Wk, ctrl.split_hyper(hyper)[1], target, xd_dot)
     parts = {"arm": sdot, "lambda": dlam, "sigma2": dsig2, "z": dz}
     for i in range(ctrl.n):
         parts[f"w{i + 1}"] = ca.vec(ca.mtimes(dW[i][0], dW[i][1].T))
         parts[f"v{i + 1}"] = ca.vec(ca.mtimes(dV[i][0], dV[i][1].T))
     Xdot = ca.vertcat(*[0 * parts[name] if name in frozen else parts[name]
                         for name in blocks])
-    F = ca.Function("coupled", [X, xd, xdd_d, Wk, hyper, target], [Xdot],
-                    ["X", "xd", "xdd_d", "Wk", "hyper", "target"], ["Xdot"])
+    extra = [xd_dot] if desired else []
+    F = ca.Function("coupled", [X, xd, xdd_d, Wk, hyper, target, *extra], [Xdot],
+                    ["X", "xd", "xdd_d", "Wk", "hyper", "target", *(["xd_dot"] * desired)],
+                    ["Xdot"])
     return F, layout

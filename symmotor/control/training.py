@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 import hashlib
 import sys
 import warnings
@@ -84,12 +85,54 @@ def perpendicular_error(x, start, goal):
     return (d[0] * rel[:, 1] - d[1] * rel[:, 0]) / max(np.linalg.norm(d), 1e-12)
 
 
+#: :class:`~symmotor.control.controller.ControllerParams` fields added after checkpoints
+#: were first written, with the value they had implicitly before: at that value a field
+#: stays out of the fingerprint (the checkpoints made before it existed remain valid),
+#: at any other it enters by name and value.
+_LATER_PARAMS = {"id_velocity": "measured"}
+
+
+class _ParamsKey:
+    """``repr`` of the controller's constants as they enter the fingerprint: the
+    dataclass's own repr without the fields of :data:`_LATER_PARAMS` at their old value."""
+
+    def __init__(self, params):
+        self.params = params
+
+    def __repr__(self):
+        p = self.params
+        kept = [f"{f.name}={getattr(p, f.name)!r}" for f in dataclasses.fields(p)
+                if f.repr and _LATER_PARAMS.get(f.name, _NOT) != getattr(p, f.name)]
+        return f"{type(p).__qualname__}({', '.join(kept)})"
+
+
+_NOT = object()
+
+
 def checkpoint_fingerprint(ctrl: Controller, block: Block, previous=""):
     """Hash of everything that determines training ``block`` on ``ctrl`` from its present
-    state, chained to the fingerprint ``previous`` of the blocks before it."""
+    state, chained to the fingerprint ``previous`` of the blocks before it.
+
+    Every constant of ``ctrl.params`` enters (a field added later, such as
+    ``id_velocity``, only away from the value it had before it existed, so older
+    checkpoints of that setting stay valid), with the strategy, move, plant, the step's
+    serialised equations, the kernel mode, the state and the kinematic weights.
+
+    Examples
+    --------
+    >>> from symmotor.control.controller import ControllerParams
+    >>> from symmotor.control.protocol import Block
+    >>> from symmotor.recipes import empty_module
+    >>> make = lambda v: Controller([empty_module(2, 2)], strategy="fixed", lam=[1.0],
+    ...                             params=ControllerParams(id_velocity=v))
+    >>> blk = Block("demo", reaches=8)
+    >>> a, b = (checkpoint_fingerprint(make(v), blk) for v in ("measured", "desired"))
+    >>> a != b, len(a)
+    (True, 16)
+    """
     h = hashlib.sha256(previous.encode())
-    h.update(repr((block.describe(), ctrl.params, repr(ctrl.strategy), ctrl.move,
-                   ctrl.plant)).encode())
+    h.update(repr((block.describe(), _ParamsKey(ctrl.params), repr(ctrl.strategy),
+                   ctrl.move, ctrl.plant)).encode())
     h.update(ctrl.step_function().serialize().encode())
     if kernel_mode() != "reference":  # its low bits differ: another file
         h.update(f"kernel={kernel_mode()}".encode())

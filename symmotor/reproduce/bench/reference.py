@@ -33,6 +33,10 @@ class NumpyReference:
                              f"not {ctrl.strategy.name!r}")
         if ctrl.params.id_rule != "feedback":
             raise ValueError("NumpyReference implements feedback-error learning only")
+        if ctrl.params.id_velocity != "measured":
+            raise ValueError(f"NumpyReference implements the inverse nets on the measured "
+                             f"hand velocity only, not id_velocity="
+                             f"{ctrl.params.id_velocity!r}")
         if ctrl.plant.field.names != ("b_c",):
             raise ValueError("NumpyReference implements the curl field only, not "
                              f"{ctrl.plant.field.name!r}")
