@@ -32,6 +32,12 @@ disappears when that input is held fixed. ``--target K`` analyses another target
 net of seed A and the target order of seed B, which separates the two ingredients of a
 seed; ``A,A`` reproduces seed A's sweep run exactly.
 
+``--id-velocity desired`` analyses the runs of ``symmotor sweep task1 --set
+id_velocity=desired`` (the inverse net fed the desired hand velocity,
+:class:`~symmotor.control.controller.ControllerParams`): their controllers are rebuilt with
+that setting, so the fingerprint names their checkpoints; their loop has no velocity path
+(``max_re_velocity_fixed`` equals ``max_re``).
+
 The controllers are rebuilt read-only: the kinematic nets are loaded with
 :func:`symmotor.networks.kinematics.load_models` (never trained), and the task-1 state is
 read from the checkpoint named by the fingerprint
@@ -42,7 +48,8 @@ nothing is written to the sweep folders.
 Usage::
 
     python analysis/task1_regimes.py SWEEP_DIR [SWEEP_DIR...] [--seeds 0-19]
-        [--figure PNG] [--good SEED] [--poor SEED] [--cross A,B ...] [--json]
+        [--figure PNG] [--good SEED] [--poor SEED] [--cross A,B ...]
+        [--id-velocity {measured,desired}] [--json]
     python analysis/task1_regimes.py SWEEP_DIR --figure docs/figures/task1_regimes.png
     python analysis/task1_regimes.py SWEEP_DIR --json > task1_regimes.json
     python analysis/task1_regimes.py SWEEP_DIR --seeds 0,1,6 --cross 1,1 1,6 6,1
@@ -73,12 +80,13 @@ from pathlib import Path
 import numpy as np
 
 from symmotor.analysis.reach import reach_stability
+from symmotor.control.controller import ID_VELOCITY
 from symmotor.control.state import ControllerState
 from symmotor.control.training import checkpoint_fingerprint, train, validate
 from symmotor.model.simulate import rms_error
 from symmotor.networks.kinematics import KinematicParams, load_models
 from symmotor.recipes import (CONTROLLER_WORKSPACE, empty_module, sizes,
-                              task_controller, thesis_task)
+                              task_controller, task_params, thesis_task)
 from symmotor.reproduce.sweep import parse_seeds
 
 #: The reach whose loop instability is analysed: target 2 (index 1), up-right.
@@ -150,12 +158,14 @@ def load_ik(seed_dir, seed):
     return models.ik
 
 
-def empty_task1_controller(ik):
-    """Task 1's one-module controller (fixed lambda = 1) with empty weights."""
-    return task_controller([empty_module(*sizes())], ik, [1.0], [1.0], "fixed")
+def empty_task1_controller(ik, id_velocity="measured"):
+    """Task 1's one-module controller (fixed lambda = 1) with empty weights; its inverse
+    net sees the ``id_velocity`` hand velocity (:func:`symmotor.recipes.task_params`)."""
+    return task_controller([empty_module(*sizes())], ik, [1.0], [1.0], "fixed",
+                           params=task_params(id_velocity=id_velocity))
 
 
-def rebuild(seed_dir, seed):
+def rebuild(seed_dir, seed, id_velocity="measured"):
     """Seed ``seed``'s trained task-1 controller, loaded from its checkpoint (read-only).
 
     Parameters
@@ -164,6 +174,9 @@ def rebuild(seed_dir, seed):
         ``seed-N`` folder (``models/controller/``, ``checkpoints/task1-<fp>.npz``).
     seed : int
         The run's seed.
+    id_velocity : {"measured", "desired"}
+        The inverse net's velocity input of the run (``symmotor sweep task1 --set
+        id_velocity=...``); it is part of the checkpoint's fingerprint.
 
     Returns
     -------
@@ -177,16 +190,23 @@ def rebuild(seed_dir, seed):
     Raises
     ------
     ValueError
-        If no complete checkpoint with this run's fingerprint exists.
+        If no complete checkpoint with this run's fingerprint exists (naming the other
+        ``id_velocity`` when the folder holds its run).
     """
-    ctrl = empty_task1_controller(load_ik(seed_dir, seed))
+    ik = load_ik(seed_dir, seed)
+    ctrl = empty_task1_controller(ik, id_velocity)
     spec = thesis_task("task1", seed)
     fp = checkpoint_fingerprint(ctrl, spec)
     path = Path(seed_dir) / "checkpoints" / f"{spec.name}-{fp}.npz"
     if not path.exists():
         others = sorted(p.name for p in path.parent.glob(f"{spec.name}-*.npz"))
-        raise ValueError(f"{path}: missing (fingerprint {fp} of this run; the folder "
-                         f"holds {others or 'no task-1 checkpoint'})")
+        hint = [f"; it holds the run with id_velocity={v!r} (--id-velocity {v})"
+                for v in ID_VELOCITY if v != id_velocity and
+                (path.parent / f"{spec.name}-"
+                 f"{checkpoint_fingerprint(empty_task1_controller(ik, v), spec)}.npz").exists()]
+        raise ValueError(f"{path}: missing (fingerprint {fp} of this run with "
+                         f"id_velocity={id_velocity!r}; the folder holds "
+                         f"{others or 'no task-1 checkpoint'}{''.join(hint)})")
     state, meta = ControllerState.load(path)
     if meta.get("fingerprint") != fp or not meta.get("history", {}).get("complete"):
         raise ValueError(f"{path}: not a complete task-1 run with fingerprint {fp}")
@@ -254,7 +274,7 @@ def path_instability(ctrl, spec, target=TARGET, times=TIMES):
             "destabilising": list(rep.destabilising)}
 
 
-def seed_metrics(seed_dir, seed, target=TARGET, times=TIMES):
+def seed_metrics(seed_dir, seed, target=TARGET, times=TIMES, id_velocity="measured"):
     """All per-seed numbers of the module docstring.
 
     Parameters
@@ -267,6 +287,8 @@ def seed_metrics(seed_dir, seed, target=TARGET, times=TIMES):
         1-based target analysed (2).
     times : array-like
         Linearisation times [s].
+    id_velocity : {"measured", "desired"}
+        The inverse net's velocity input of the run (:func:`rebuild`).
 
     Returns
     -------
@@ -278,7 +300,7 @@ def seed_metrics(seed_dir, seed, target=TARGET, times=TIMES):
     target_run : dict
         The target's frozen reach: ``t``, ``xdd``, ``xdd_hat`` (n_steps, 2).
     """
-    ctrl, spec, path = rebuild(seed_dir, seed)
+    ctrl, spec, path = rebuild(seed_dir, seed, id_velocity)
     runs = frozen_reaches(ctrl, spec)
     k = target - 1
     n = runs["xdd"].shape[0]
@@ -330,7 +352,8 @@ def regimes(rows):
     return out
 
 
-def cross_pair(ik_dir, ik_seed, order_seed, target=TARGET, times=TIMES):
+def cross_pair(ik_dir, ik_seed, order_seed, target=TARGET, times=TIMES,
+               id_velocity="measured"):
     """Retrain task 1 from empty modules with the kinematic net of one seed and the target
     order of another (650 reaches: 10 s to 2 minutes; nothing is written).
 
@@ -344,6 +367,8 @@ def cross_pair(ik_dir, ik_seed, order_seed, target=TARGET, times=TIMES):
         B: task 1's block of seed B sets the order of the reaches.
     target, times
         As in :func:`path_instability`, applied to the retrained controller.
+    id_velocity : {"measured", "desired"}
+        The inverse net's velocity input of the retrained controller.
 
     Returns
     -------
@@ -352,7 +377,7 @@ def cross_pair(ik_dir, ik_seed, order_seed, target=TARGET, times=TIMES):
         ``rms_mm`` of a frozen validation, ``max_re`` of the retrained W, ``seconds``.
     """
     t0 = time.time()
-    ctrl = empty_task1_controller(load_ik(ik_dir, ik_seed))
+    ctrl = empty_task1_controller(load_ik(ik_dir, ik_seed), id_velocity)
     spec = thesis_task("task1", order_seed)
     per_set = []
     train(ctrl, spec, on_set=lambda c, blk, k: per_set.append(float(c.sig2[0])))
@@ -493,6 +518,9 @@ def main(argv=None):
     ap.add_argument("--cross", nargs="+", metavar="A,B", default=[],
                     help="retrain task 1 with the kinematic net of seed A and the target "
                     "order of seed B (10 s to 2 min per pair)")
+    ap.add_argument("--id-velocity", choices=ID_VELOCITY, default="measured",
+                    help="the inverse net's velocity input of the runs analysed (the "
+                    "sweep's --set id_velocity=...; default measured)")
     ap.add_argument("--json", action="store_true", help="print only JSON on stdout")
     args = ap.parse_args(argv)
     if not 1 <= args.target <= 8:
@@ -519,7 +547,7 @@ def main(argv=None):
     for seed, d in folders.items():
         t0 = time.time()
         try:
-            row, run = seed_metrics(d, seed, args.target, times)
+            row, run = seed_metrics(d, seed, args.target, times, args.id_velocity)
         except ValueError as exc:
             failed[seed] = str(exc)
             _log(f"seed {seed}: skipped: {exc}")
@@ -534,11 +562,12 @@ def main(argv=None):
     cross = []
     for a, b in pairs:
         _log(f"cross: kinematic net of seed {a}, order of seed {b}: retraining task 1")
-        c = cross_pair(ik_dirs[a], a, b, args.target, times)
+        c = cross_pair(ik_dirs[a], a, b, args.target, times, args.id_velocity)
         cross.append(c)
         _log(f"cross {a},{b}: sigma^2 {c['sig2']:.2f}, max Re {c['max_re']:.1f} 1/s "
              f"({c['seconds']:.0f} s)")
     doc = {"sweeps": [str(s) for s in args.sweeps], "target": args.target,
+           "id_velocity": args.id_velocity,
            "times": times.tolist(), "seeds": rows, "failed": failed,
            "correlation_max_re_sig2": correlation(rows),
            "max_re_velocity_fixed_range": [min(r["max_re_velocity_fixed"] for r in rows),

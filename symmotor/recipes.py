@@ -52,7 +52,8 @@ from symmotor.networks.rbf import RBFNet
 
 __all__ = ["Sizes", "sizes", "AlphaReadings", "ALPHA", "CONTROLLER_WORKSPACE",
            "THESIS_TASKS", "empty_module", "random_modules", "random_pair",
-           "controller_kinematics", "controller_ik", "task_controller", "thesis_task",
+           "controller_kinematics", "controller_ik", "task_controller", "task_params",
+           "thesis_task",
            "single_module_task", "two_module_task", "task3_controller", "home_loop_limit",
            "TunedSteps", "tune_step_sizes"]
 
@@ -271,8 +272,25 @@ def thesis_task(task, seed=0, quick=False, **changes):
     return replace(block, **changes)
 
 
-def single_module_task(name, ik, seed=0, quick=False, checkpoint=None, progress=None):
-    """Task 1 or 2: one empty module (fixed lambda = 1) trained on :func:`thesis_task`.
+def task_params(alpha_fd=ALPHA.tasks_fd, id_velocity="measured"):
+    """The tasks' learning constants: the thesis's, with the tasks' ``alpha_fd`` and the
+    inverse nets' velocity input ``id_velocity``
+    (:class:`~symmotor.control.controller.ControllerParams`).
+
+    Examples
+    --------
+    >>> task_params() == ControllerParams(alpha_fd=ALPHA.tasks_fd)
+    True
+    >>> task_params(id_velocity="desired").id_velocity
+    'desired'
+    """
+    return ControllerParams(alpha_fd=alpha_fd, id_velocity=id_velocity)
+
+
+def single_module_task(name, ik, seed=0, quick=False, checkpoint=None, progress=None,
+                       id_velocity="measured"):
+    """Task 1 or 2: one empty module (fixed lambda = 1) trained on :func:`thesis_task`;
+    ``id_velocity`` is the inverse nets' velocity input (:func:`task_params`).
 
     Returns
     -------
@@ -281,14 +299,16 @@ def single_module_task(name, ik, seed=0, quick=False, checkpoint=None, progress=
     """
     if name not in ("task1", "task2"):
         raise ValueError(f"single_module_task runs task1 or task2, got {name!r}")
-    ctrl = task_controller([empty_module(*sizes(quick))], ik, [1.0], [1.0], "fixed")
+    ctrl = task_controller([empty_module(*sizes(quick))], ik, [1.0], [1.0], "fixed",
+                           params=task_params(id_velocity=id_velocity))
     hist = train(ctrl, thesis_task(name, seed, quick), checkpoint=checkpoint,
                  progress=progress)
     return ctrl, hist
 
 
 def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
-                    strategy="softmax", checkpoint=None, progress=None):
+                    strategy="softmax", checkpoint=None, progress=None,
+                    id_velocity="measured"):
     """The start of tasks 3 and 4 (section 7.5.2): module 1 from task 1 and module 2 from
     task 2 (or empty, sigma^2 = 10), responsibilities ``lam0``.
 
@@ -318,6 +338,8 @@ def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
         The checkpoint folder of tasks 1 and 2.
     progress : callable, optional
         Progress callback of :func:`~symmotor.control.training.train`.
+    id_velocity : {"measured", "desired"}
+        The inverse nets' velocity input of tasks 1, 2 and the pair (:func:`task_params`).
 
     Returns
     -------
@@ -335,18 +357,20 @@ def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
     ([0.9, 0.1], 'softmax', True)
     """
     c1 = single_module_task("task1", copy.deepcopy(ik), seed, quick, checkpoint=checkpoint,
-                            progress=progress)[0]
+                            progress=progress, id_velocity=id_velocity)[0]
     use = [float(c1.z[0])]
     if second_from_task2:
         c2 = single_module_task("task2", copy.deepcopy(ik), seed, quick,
-                                checkpoint=checkpoint, progress=progress)[0]
+                                checkpoint=checkpoint, progress=progress,
+                                id_velocity=id_velocity)[0]
         m2, s2 = copy.deepcopy(c2.modules[0]), float(c2.sig2[0])
         use.append(float(c2.z[0]))
     else:
         m2, s2 = empty_module(*sizes(quick)), 10.0
     strategy = get_strategy(strategy)
     ctrl = task_controller([copy.deepcopy(c1.modules[0]), m2], ik, lam0,
-                           [float(c1.sig2[0]), s2], strategy)
+                           [float(c1.sig2[0]), s2], strategy,
+                           params=task_params(id_velocity=id_velocity))
     ctrl.z = strategy.initial_state(2, use=use)
     return ctrl
 

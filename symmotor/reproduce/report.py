@@ -168,6 +168,13 @@ def _check_gating(key, value):
     replace(GatingParams(), **{name: number})  # the dataclass's own checks
 
 
+def _check_id_velocity(key, value):
+    from symmotor.control.controller import ID_VELOCITY
+    if value not in ID_VELOCITY:
+        raise ValueError(f"the inverse nets' velocity input is one of "
+                         f"{', '.join(ID_VELOCITY)} (ControllerParams.id_velocity)")
+
+
 def _check_switch(key, value):
     if value not in ("on", "off"):
         raise ValueError("must be on or off")
@@ -177,6 +184,7 @@ option("strategy", _check_strategy)
 option("gating.*", _check_gating)
 option("cycle_proof", _check_switch)
 option("trace", _check_switch)
+option("id_velocity", _check_id_velocity)
 
 
 def section(name, title=None, order=100, options=(), after=()):

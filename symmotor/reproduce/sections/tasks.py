@@ -9,8 +9,8 @@ import numpy as np
 from symmotor.control.controller import Controller, ControllerParams
 from symmotor.control.training import train, validate
 from symmotor.recipes import (ALPHA, controller_ik, empty_module, home_loop_limit, sizes,
-                              single_module_task, task_controller, thesis_task,
-                              two_module_task)
+                              single_module_task, task_controller, task_params,
+                              thesis_task, two_module_task)
 from symmotor.reproduce.report import section
 from symmotor.util.plotting import paths_figure, plt
 
@@ -122,11 +122,26 @@ def inverse_dynamics(ctx):
             "thesis_alpha_0.1": thesis_run, "sim_s": sim_s, "wall_s": time.time() - t0}
 
 
+def id_velocity(ctx):
+    """The inverse nets' velocity input of this run's tasks (``--set id_velocity=...``,
+    :attr:`ControllerParams.id_velocity <symmotor.control.controller.ControllerParams>`;
+    ``"measured"`` by default)."""
+    return ctx.options.get("id_velocity", "measured")
+
+
+def _velocity_note(ctx, name):
+    if id_velocity(ctx) != "measured":
+        ctx.note(f"{name}: the inverse nets' velocity input is the {id_velocity(ctx)} hand "
+                 f"velocity (--set id_velocity={id_velocity(ctx)}; the thesis's controller "
+                 f"feeds them the measured one).")
+
+
 def _single(ctx, name):
     """Task 1 or 2 trained (or loaded from its finished checkpoint)."""
     t0 = time.time()
     ctrl, hist = single_module_task(name, ik_model(ctx), ctx.seed, ctx.quick,
-                                    checkpoint=checkpoints(ctx), progress=ctx.progress)
+                                    checkpoint=checkpoints(ctx), progress=ctx.progress,
+                                    id_velocity=id_velocity(ctx))
     return ctrl, thesis_task(name, ctx.seed, ctx.quick), hist, time.time() - t0
 
 
@@ -165,7 +180,7 @@ def _single_section(ctx, name, fig):
     if name == "task1" and not ctx.quick:
         # The thesis's literal alpha_fd, same schedule, for comparison (not checkpointed).
         alt = task_controller([empty_module(*sizes(ctx.quick))], ik_model(ctx), [1.0], [1.0],
-                              "fixed", alpha_fd=ALPHA.thesis_fd)
+                              "fixed", params=task_params(ALPHA.thesis_fd, id_velocity(ctx)))
         train(alt, spec, progress=ctx.progress)
         va = validate(alt, field=spec.field)
         res["alpha_fd_0.2"] = {"sigma2": float(alt.sig2[0]), "fd_rms_acc_frozen":
@@ -178,18 +193,19 @@ def _single_section(ctx, name, fig):
             float(ctrl.sig2[0]))
     ctx.note(f"{name}: figure {fig} of the thesis; RMS of the last recorded set "
              "(every fourth set of eight).")
+    _velocity_note(ctx, name)
     return res
 
 
 @section("task1", title="Task 1: one module, unperturbed (Fig. 7-19)", order=50,
-         after=("inverse_dynamics",))
+         after=("inverse_dynamics",), options=("id_velocity",))
 def task1(ctx):
     """Task 1: one empty module trained ~650 reaches without a field (7.5.1)."""
     return _single_section(ctx, "task1", "7-19")
 
 
 @section("task2", title="Task 2: one module, curl field 40 N s/m (Fig. 7-20)", order=51,
-         after=("inverse_dynamics",))
+         after=("inverse_dynamics",), options=("id_velocity",))
 def task2(ctx):
     """Task 2: one empty module trained ~650 reaches in the 40 N s/m curl field (7.5.1)."""
     return _single_section(ctx, "task2", "7-20")
@@ -199,7 +215,8 @@ def two_module_controller(ctx, lam0, second_from_task2, strategy="softmax"):
     """This run's start of tasks 3 and 4 (:func:`symmotor.recipes.two_module_task`): tasks
     1 and 2 from the run's checkpoints, its learned inverse kinematic net."""
     return two_module_task(ik_model(ctx), lam0, ctx.seed, ctx.quick, second_from_task2,
-                           strategy, checkpoint=checkpoints(ctx), progress=ctx.progress)
+                           strategy, checkpoint=checkpoints(ctx), progress=ctx.progress,
+                           id_velocity=id_velocity(ctx))
 
 
 def _two_module(ctx, name, lam0, second_from_task2):
@@ -222,6 +239,7 @@ def _two_module(ctx, name, lam0, second_from_task2):
     val["blended_context"] = validate(ctrl, field=spec.field)["rms_mm"]["total"]
     res = _task_result(ctx, name, spec, hist, wall, ctrl, val)
     res["validation_rms_mm_xy"] = val_xy
+    _velocity_note(ctx, name)
     return res
 
 
@@ -240,7 +258,7 @@ def _two_module_rows(ctx, name, res, thesis_key):
 
 
 @section("task3", title="Task 3: task-1 module + empty module in the curl field (Fig. 7-21-7-24)",
-         order=52, after=("task1",))
+         order=52, after=("task1",), options=("id_velocity",))
 def task3(ctx):
     """Task 3: the task-1 module and an empty one, lambda(0) = [.9, .1], curl field (7.5.2)."""
     res = _two_module(ctx, "task3", [0.9, 0.1], False)
@@ -249,7 +267,7 @@ def task3(ctx):
 
 
 @section("task3_nudged", title="Task 3 rerun with lambda(0) = [.01, .99] (Fig. 8-3)", order=53,
-         after=("task1",))
+         after=("task1",), options=("id_velocity",))
 def task3_nudged(ctx):
     """Task 3 rerun from lambda(0) = [.01, .99] (chapter 8)."""
     res = _two_module(ctx, "task3_nudged", [0.01, 0.99], False)
@@ -258,7 +276,7 @@ def task3_nudged(ctx):
 
 
 @section("task4", title="Task 4: modules of tasks 1 and 2 in the 20 N s/m field (Fig. 7-25, 7-26)",
-         order=54, after=("task1", "task2"))
+         order=54, after=("task1", "task2"), options=("id_velocity",))
 def task4(ctx):
     """Task 4: modules of tasks 1 and 2 in the half-strength 20 N s/m field (7.5.3)."""
     res = _two_module(ctx, "task4", [0.9, 0.1], True)
