@@ -476,6 +476,7 @@ class Controller:
             if cp.id_velocity == "measured":
                 return None
             return min_jerk_expr(tt, x0, xf, mv.duration)[1]
+
         xdd_d = min_jerk_expr(t, x0, xf, mv.duration)[2]
         dW, dV, dlam, dsig2, dz, diag = self.learning_rates(s, xd_of(t), xdd_d, Ws, Vs, lam,
                                                             sig2, z, Wk, hyper, target,

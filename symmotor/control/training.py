@@ -90,6 +90,7 @@ def perpendicular_error(x, start, goal):
 #: stays out of the fingerprint (the checkpoints made before it existed remain valid),
 #: at any other it enters by name and value.
 _LATER_PARAMS = {"id_velocity": "measured"}
+_NOT = object()
 
 
 class _ParamsKey:
@@ -104,9 +105,6 @@ class _ParamsKey:
         kept = [f"{f.name}={getattr(p, f.name)!r}" for f in dataclasses.fields(p)
                 if f.repr and _LATER_PARAMS.get(f.name, _NOT) != getattr(p, f.name)]
         return f"{type(p).__qualname__}({', '.join(kept)})"
-
-
-_NOT = object()
 
 
 def checkpoint_fingerprint(ctrl: Controller, block: Block, previous=""):
