@@ -55,7 +55,8 @@ from symmotor.networks.rbf import RBFNet
 
 __all__ = ["Sizes", "sizes", "AlphaReadings", "ALPHA", "CONTROLLER_WORKSPACE",
            "THESIS_TASKS", "empty_module", "random_modules", "random_pair",
-           "controller_kinematics", "controller_ik", "task_controller", "thesis_task",
+           "controller_kinematics", "controller_ik", "task_controller", "task_params",
+           "thesis_task",
            "single_module_task", "two_module_task", "task3_controller", "home_loop_limit",
            "TunedSteps", "tune_step_sizes", "single_module_reference", "pool_task"]
 
@@ -274,8 +275,25 @@ def thesis_task(task, seed=0, quick=False, **changes):
     return replace(block, **changes)
 
 
-def single_module_task(name, ik, seed=0, quick=False, checkpoint=None, progress=None):
-    """Task 1 or 2: one empty module (fixed lambda = 1) trained on :func:`thesis_task`.
+def task_params(alpha_fd=ALPHA.tasks_fd, id_velocity="measured"):
+    """The tasks' learning constants: the thesis's, with the tasks' ``alpha_fd`` and the
+    inverse nets' velocity input ``id_velocity``
+    (:class:`~symmotor.control.controller.ControllerParams`).
+
+    Examples
+    --------
+    >>> task_params() == ControllerParams(alpha_fd=ALPHA.tasks_fd)
+    True
+    >>> task_params(id_velocity="desired").id_velocity
+    'desired'
+    """
+    return ControllerParams(alpha_fd=alpha_fd, id_velocity=id_velocity)
+
+
+def single_module_task(name, ik, seed=0, quick=False, checkpoint=None, progress=None,
+                       id_velocity="measured"):
+    """Task 1 or 2: one empty module (fixed lambda = 1) trained on :func:`thesis_task`;
+    ``id_velocity`` is the inverse nets' velocity input (:func:`task_params`).
 
     Returns
     -------
@@ -284,11 +302,13 @@ def single_module_task(name, ik, seed=0, quick=False, checkpoint=None, progress=
     """
     if name not in ("task1", "task2"):
         raise ValueError(f"single_module_task runs task1 or task2, got {name!r}")
-    return _train_single(thesis_task(name, seed, quick), ik, quick, checkpoint, progress)
+    return _train_single(thesis_task(name, seed, quick), ik, quick, checkpoint, progress,
+                         id_velocity)
 
 
 def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
-                    strategy="softmax", checkpoint=None, progress=None):
+                    strategy="softmax", checkpoint=None, progress=None,
+                    id_velocity="measured"):
     """The start of tasks 3 and 4 (section 7.5.2): module 1 from task 1 and module 2 from
     task 2 (or empty, sigma^2 = 10), responsibilities ``lam0``.
 
@@ -318,6 +338,8 @@ def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
         The checkpoint folder of tasks 1 and 2.
     progress : callable, optional
         Progress callback of :func:`~symmotor.control.training.train`.
+    id_velocity : {"measured", "desired"}
+        The inverse nets' velocity input of tasks 1, 2 and the pair (:func:`task_params`).
 
     Returns
     -------
@@ -334,17 +356,19 @@ def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
     >>> ctrl.lam.tolist(), ctrl.strategy.name, bool(ctrl.sig2[1] != 10.0)
     ([0.9, 0.1], 'softmax', True)
     """
-    m1, s1, use = _task1_start(ik, seed, quick, checkpoint, progress)
+    m1, s1, use = _task1_start(ik, seed, quick, checkpoint, progress, id_velocity)
     use = [use]
     if second_from_task2:
         c2 = single_module_task("task2", copy.deepcopy(ik), seed, quick,
-                                checkpoint=checkpoint, progress=progress)[0]
+                                checkpoint=checkpoint, progress=progress,
+                                id_velocity=id_velocity)[0]
         m2, s2 = copy.deepcopy(c2.modules[0]), float(c2.sig2[0])
         use.append(float(c2.z[0]))
     else:
         m2, s2 = empty_module(*sizes(quick)), 10.0
     strategy = get_strategy(strategy)
-    ctrl = task_controller([m1, m2], ik, lam0, [s1, s2], strategy)
+    ctrl = task_controller([m1, m2], ik, lam0, [s1, s2], strategy,
+                           params=task_params(id_velocity=id_velocity))
     ctrl.z = strategy.initial_state(2, use=use)
     return ctrl
 
@@ -498,20 +522,21 @@ def tune_step_sizes(ctrl, protocol, margin=0.5, halvings=5):
                      f"this protocol: {trials}")
 
 
-def _train_single(block, ik, quick, checkpoint, progress):
+def _train_single(block, ik, quick, checkpoint, progress, id_velocity="measured"):
     """One empty module (fixed lambda = 1, sigma^2 = 1) trained on ``block``: the
     single-module tasks' code path. Returns ``(ctrl, history)``."""
-    ctrl = task_controller([empty_module(*sizes(quick))], ik, [1.0], [1.0], "fixed")
+    ctrl = task_controller([empty_module(*sizes(quick))], ik, [1.0], [1.0], "fixed",
+                           params=task_params(id_velocity=id_velocity))
     hist = train(ctrl, block, checkpoint=checkpoint, progress=progress)
     return ctrl, hist
 
 
-def _task1_start(ik, seed, quick, checkpoint, progress):
+def _task1_start(ik, seed, quick, checkpoint, progress, id_velocity="measured"):
     """Task 1's trained module as the first module of a multi-module start: ``(module,
     sigma^2, use)``, a copy of the module, its variance and its competent use ``z``
     (:func:`single_module_task`, trained with its own copy of ``ik`` or loaded)."""
     c1 = single_module_task("task1", copy.deepcopy(ik), seed, quick, checkpoint=checkpoint,
-                            progress=progress)[0]
+                            progress=progress, id_velocity=id_velocity)[0]
     return copy.deepcopy(c1.modules[0]), float(c1.sig2[0]), float(c1.z[0])
 
 
