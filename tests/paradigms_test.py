@@ -292,3 +292,172 @@ def test_quick_section_contract_and_verdicts(tmp_path):
     assert report.index("Criteria (fixed before the runs") < report.index("Effect x strategy")
     for fig in ("paradigms_adaptation", "paradigms_learning_curves", "paradigms_recovery"):
         assert (tmp_path / "figures" / f"{fig}.png").is_file()
+
+
+def _environment_signs(protocol, phase):
+    """Signs of the environment's own field trials (triplets left out), and the index
+    (in those trials) before which each triplet comes, with the triplet's blocks."""
+    signs, before, triplets = [], [], []
+    blocks = [b for b in protocol.blocks if pd.phase_of(b) == phase]
+    for k, b in enumerate(blocks):
+        tail = b.name.split(".", 1)[1]
+        if tail.startswith("channel") or tail.startswith("triplet"):
+            if tail.startswith("channel") and int(tail[7:]) % 2 == 0:
+                before.append(len(signs))
+                triplets.append(blocks[k:k + 3])
+            continue
+        signs += [np.sign(b.field["b_c"])] * b.reaches
+    return np.array(signs), before, triplets
+
+
+def test_switching_signs_have_the_mix_and_switch_rate_of_their_chain():
+    for p in (0.1, 0.9):
+        s = pd.switching_signs(400, p, seed=3)
+        assert set(np.unique(s)) == {-1, 1} and np.sum(s > 0) == 200
+        assert abs(np.mean(s[1:] != s[:-1]) - p) < 0.06
+        np.testing.assert_array_equal(s, pd.switching_signs(400, p, seed=3))
+    assert not np.array_equal(pd.switching_signs(400, 0.1, seed=3),
+                              pd.switching_signs(400, 0.1, seed=4))
+    assert np.sum(pd.switching_signs(30, 0.5, seed=1, n_plus=10) > 0) == 10
+    np.testing.assert_array_equal(np.abs(np.diff(pd.switching_signs(9, 1.0))), 2)
+    with pytest.raises(ValueError, match="positive trials"):
+        pd.switching_signs(10, 0.0, n_plus=5, tries=50)      # never switches: 0 or 10
+
+
+@pytest.mark.parametrize("sz", [pd.QUICK_SIZES, pd.PARADIGM_SIZES])
+def test_consistency_protocols(sz):
+    cons, rand = pd.consistency_protocols(sz, seed=2)
+    base, _ = pd.recovery_protocol(sz, seed=2)
+    envs = {}
+    for phase, prot in zip(pd.CONSISTENCY_PHASES, (cons, rand)):
+        assert prot.blocks[0].describe() == base.blocks[0].describe()   # same baseline
+        assert {pd.phase_of(b) for b in prot.blocks[1:]} == {phase}
+        envs[phase] = _environment_signs(prot, phase)
+        signs, before, triplets = envs[phase]
+        assert len(signs) == sz.consistency and np.sum(signs > 0) == sz.consistency // 2
+        assert len(triplets) == sz.triplets and min(before) >= sz.triplet_from
+        assert min(np.diff(before), default=2) > 1
+        for k, (c0, f, c1) in enumerate(triplets):
+            assert [b.name for b in (c0, f, c1)] == [f"{phase}.channel{2 * k}",
+                                                      f"{phase}.triplet{k}",
+                                                      f"{phase}.channel{2 * k + 1}"]
+            assert [pd.trial_kind(b) for b in (c0, f, c1)] == ["channel", "field", "channel"]
+            assert f.field == {"b_c": sz.b_c} and f.cue == 1.0 and f.observed
+            assert not c0.observed and not c1.observed and c0.cue == c1.cue == 0.0
+            assert c0.learn and c1.learn
+            pairs = [pd.expand(b) for b in (c0, f, c1)]
+            assert all(len(p) == 1 for p in pairs)
+            np.testing.assert_array_equal(pairs[0], pairs[1])           # one target
+            np.testing.assert_array_equal(pairs[0], pairs[2])
+        # every field trial of the environment is +-b_c and cued by its sign
+        for b in prot.blocks[1:]:
+            if pd.trial_kind(b) == "field":
+                assert abs(b.field["b_c"]) == sz.b_c and b.cue == np.sign(b.field["b_c"])
+    (sc, bc, tc), (sr, br, tr) = envs["consistent"], envs["random"]
+    assert bc == br                                  # the same triplet positions ...
+    for a, b in zip(tc, tr):                         # ... and targets
+        np.testing.assert_array_equal(pd.expand(a[0]), pd.expand(b[0]))
+    targets_c = np.concatenate([pd.expand(b) for b in cons.blocks[1:]
+                                if pd.trial_kind(b) == "field" and "triplet" not in b.name])
+    targets_r = np.concatenate([pd.expand(b) for b in rand.blocks[1:]
+                                if pd.trial_kind(b) == "field" and "triplet" not in b.name])
+    np.testing.assert_array_equal(targets_c, targets_r)    # the same order of targets
+    rate_c, rate_r = np.mean(sc[1:] != sc[:-1]), np.mean(sr[1:] != sr[:-1])
+    assert rate_c < 0.3 and rate_r > 0.7
+    if sz is pd.PARADIGM_SIZES:      # the seed's chains: long runs against alternation
+        assert abs(rate_c - sz.switch_consistent) < 0.06
+        assert abs(rate_r - sz.switch_random) < 0.06
+        assert not np.array_equal(sc, _environment_signs(         # drawn from the seed
+            pd.consistency_protocols(sz, seed=3)[0], "consistent")[0])
+
+
+def _triplet_record(phase, before, after, fill=3):
+    """A synthetic environment record: ``fill`` field trials of alternating sign, then per
+    triplet channel (index ``before[k]``), +40 field trial, channel (``after[k]``)."""
+    rec = {k: [] for k in ("phase", "kind", "b_c", "adaptation_index")}
+
+    def add(kind, b_c, ai=math.nan):
+        rec["phase"].append(phase)
+        rec["kind"].append(kind)
+        rec["b_c"].append(b_c)
+        rec["adaptation_index"].append(ai)
+    for a, b in zip(before, after):
+        for j in range(fill):
+            add("field", 40.0 * (-1) ** j)
+        add("channel", 0.0, a)
+        add("field", 40.0)
+        add("channel", 0.0, b)
+    return rec
+
+
+def test_consistency_criterion_on_synthetic_series():
+    cons = _triplet_record("consistent", [0.1, 0.2, -0.3], [0.4, 0.5, 0.0])    # 0.3 each
+    rand = _triplet_record("random", [0.0, 0.1], [0.1, 0.2])                  # 0.1 each
+    np.testing.assert_allclose(pd.single_trial_adaptation(cons, "consistent"), [0.3] * 3)
+    eff, shown = pd.evaluate("consistency", {"consistent": cons, "random": rand})
+    assert eff == pytest.approx((0.3 - 0.1) / 0.4) and shown
+    # a ratio of 1.2 is not enough (contrast 0.0909 < 0.1); 1.25 is
+    same = _triplet_record("random", [0.0], [0.25])
+    for s_c, expect in ((0.3, False), (0.3125, True)):
+        c = _triplet_record("consistent", [0.0], [s_c])
+        assert pd.evaluate("consistency", {"consistent": c, "random": same})[1] is expect
+    # larger in the random environment, a negative one, both zero
+    assert pd.evaluate("consistency", {"consistent": rand | {"phase": ["consistent"] * 12},
+                                       "random": cons | {"phase": ["random"] * 18}}) \
+        == (pytest.approx(-0.5), False)
+    neg = _triplet_record("random", [0.2], [0.1])
+    assert pd.evaluate("consistency", {"consistent": same | {"phase": ["consistent"] * 6},
+                                       "random": neg}) == (pytest.approx(1.0), True)
+    zero = _triplet_record("random", [0.2], [0.2])
+    assert pd.evaluate("consistency", {"consistent": zero | {"phase": ["consistent"] * 6},
+                                       "random": zero}) == (0.0, False)
+    # only the triplets stored: the same numbers
+    keep = [i for i, k in enumerate(cons["kind"]) if k == "channel" or
+            (i and cons["kind"][i - 1] == "channel" and cons["b_c"][i] > 0
+             and i + 1 < len(cons["kind"]) and cons["kind"][i + 1] == "channel")]
+    short = {k: [v[i] for i in keep] for k, v in cons.items()}
+    np.testing.assert_allclose(pd.single_trial_adaptation(short, "consistent"), [0.3] * 3)
+    bad = {k: list(v) for k, v in cons.items()}
+    bad["b_c"][4] = -40.0                     # the middle trial of the first triplet
+    with pytest.raises(ValueError, match="not a triplet"):
+        pd.single_trial_adaptation(bad, "consistent")
+    with pytest.raises(ValueError, match="not triplets"):
+        pd.single_trial_adaptation({k: v[:-1] for k, v in cons.items()}, "consistent")
+
+
+def test_mechanism_classifier_on_hand_made_numbers():
+    # Spontaneous recovery by a switch: module 1 holds A (index 0.9), module 2 B (-0.8);
+    # lambda moves from module 2 to module 1, the weights stay.
+    m = pd.mechanism([0.1, 0.9], [0.5, 0.5], -0.63, 0.05, [0.9, -0.8], [0.9, -0.8],
+                     a_module=0)
+    assert m["lambda_A_start"] == 0.1 and m["lambda_A_end"] == 0.5 and m["a_module"] == 0
+    assert m["expression_change"] == pytest.approx(0.4 * 0.9 + 0.4 * 0.8)
+    assert m["weights_change"] == 0.0 and m["index_change"] == pytest.approx(0.68)
+    assert m["explained"] == pytest.approx(1.0) and m["carried_by"] == "expression"
+    # The same index change by relearning inside the expressed module: weights.
+    m = pd.mechanism([0.0, 1.0], [0.0, 1.0], -0.63, 0.05, [0.9, -0.63], [0.9, 0.05], 0)
+    assert m["expression_change"] == 0.0 and m["weights_change"] == pytest.approx(0.68)
+    assert m["carried_by"] == "weights" and m["explained"] == 0.0
+    # Expression accounts for less than half: weights; for more than half: expression.
+    for shift, carried in ((0.1, "weights"), (0.3, "expression")):
+        m = pd.mechanism([0.5, 0.5], [0.5 + shift, 0.5 - shift], 0.0, 0.4, [1.0, 0.0],
+                         [1.0, 0.0], 0)
+        assert m["explained"] == pytest.approx(shift / 0.4) and m["carried_by"] == carried
+    # Expression moving against the observed change does not explain it.
+    m = pd.mechanism([0.5, 0.5], [0.2, 0.8], 0.0, 0.4, [1.0, 0.0], [1.0, 0.0], 0)
+    assert m["explained"] < 0 and m["carried_by"] == "weights"
+    # Nothing changed: nothing to explain.
+    m = pd.mechanism([1.0], [1.0], 0.3, 0.31, [0.3], [0.31], 0)
+    assert m["carried_by"] == "none"
+    with pytest.raises(ValueError, match="one length"):
+        pd.mechanism([1.0], [0.5, 0.5], 0.0, 0.1, [0.0], [0.0], 0)
+    with pytest.raises(ValueError, match="a_module"):
+        pd.mechanism([1.0], [1.0], 0.0, 0.1, [0.0], [0.0], 1)
+    assert pd.relative_change(np.ones((2, 2)), 1.5 * np.ones((2, 2))) == pytest.approx(0.5)
+    assert pd.relative_change(np.zeros(3), [3.0, 4.0, 0.0]) == pytest.approx(5.0)
+    from symmotor.control.state import ControllerState
+    a = ControllerState(W=(np.ones((2, 3)), np.ones((2, 3))), V=(np.ones((2, 4)),) * 2,
+                        lam=[0.5, 0.5], sig2=[1.0, 1.0], z=[])
+    b = ControllerState(W=(np.ones((2, 3)), 2 * np.ones((2, 3))), V=a.V, lam=[1.0, 0.0],
+                        sig2=[1.0, 1.0], z=[])
+    assert pd.weight_changes(a, b) == {"W": [0.0, 1.0], "V": [0.0, 0.0]}

@@ -41,7 +41,9 @@ the after-effect and interference criteria compare.
 
 The criteria (:data:`CRITERIA`) compute each phenomenon's effect size from a paradigm's
 series and decide whether it is shown; they are plain functions of the series, so anyone
-can recompute a verdict from stored results (:func:`evaluate`).
+can recompute a verdict from stored results (:func:`evaluate`). :func:`mechanism`
+classifies what carries an index change over a phase (the responsibilities or the
+weights), from stored numbers too.
 
 Recipe
 ------
@@ -67,10 +69,12 @@ Examples
 >>> [trial_kind(blk) for blk in p.blocks][:2], p.reaches
 (['field', 'catch'], 16)
 """
-from symmotor.control.paradigms import criteria, protocols, run, trials
+from symmotor.control.paradigms import criteria, mechanisms, protocols, run, trials
 from symmotor.control.paradigms.criteria import *  # noqa: F401,F403
+from symmotor.control.paradigms.mechanisms import *  # noqa: F401,F403
 from symmotor.control.paradigms.protocols import *  # noqa: F401,F403
 from symmotor.control.paradigms.run import *  # noqa: F401,F403
 from symmotor.control.paradigms.trials import *  # noqa: F401,F403
 
-__all__ = [*trials.__all__, *run.__all__, *protocols.__all__, *criteria.__all__]
+__all__ = [*trials.__all__, *run.__all__, *protocols.__all__, *criteria.__all__,
+           *mechanisms.__all__]

@@ -9,7 +9,7 @@ import numpy as np
 __all__ = ["select", "set_means", "normalised_adaptation", "trials_to_criterion",
            "adaptation_effect", "after_effect", "savings_effect", "anterograde_effect",
            "retrograde_effect", "spontaneous_recovery_effect", "evoked_recovery_effect",
-           "PhenomenonCriterion", "CRITERIA", "evaluate"]
+           "single_trial_adaptation", "consistency_effect", "PhenomenonCriterion", "CRITERIA", "evaluate"]
 
 
 def select(trials, key, phase=None, kind=None):
@@ -233,6 +233,66 @@ def evoked_recovery_effect(series):
     return float(rise / _a_level(series["trials"]))
 
 
+def single_trial_adaptation(trials, phase):
+    """Single-trial adaptation of each triplet of ``phase``: the adaptation index of the
+    channel trial after the triplet's field trial minus that of the channel trial before
+    it. The channel trials of ``phase`` are taken in consecutive pairs, each pair
+    separated by exactly one field trial of positive ``b_c`` (what
+    :func:`~symmotor.control.paradigms.protocols.consistency_protocols` builds); any other
+    arrangement is an error.
+
+    Parameters
+    ----------
+    trials : dict of lists
+        A record with the keys ``phase``, ``kind``, ``b_c``, ``adaptation_index`` (the
+        whole environment, or only its triplets).
+    phase : str
+        The environment.
+
+    Returns
+    -------
+    array (n_triplets,)
+    """
+    idx = [i for i in range(len(trials["phase"]))
+           if trials["phase"][i] == phase and trials["kind"][i] == "channel"]
+    if not idx or len(idx) % 2:
+        raise ValueError(f"phase {phase!r} has {len(idx)} channel trials, not triplets")
+    for a, b in zip(idx[::2], idx[1::2]):
+        if b != a + 2 or trials["kind"][a + 1] != "field" or not trials["b_c"][a + 1] > 0:
+            raise ValueError(f"channel trials {a} and {b} of phase {phase!r} are not a "
+                             "triplet around one field trial of positive b_c")
+    ai = np.array([trials["adaptation_index"][i] for i in idx], float).reshape(-1, 2)
+    return ai[:, 1] - ai[:, 0]
+
+
+def consistency_effect(series):
+    """Environmental consistency: the contrast of the mean single-trial adaptation in the
+    consistent environment, ``S_c``, with that in the random one, ``S_r``
+    (:func:`single_trial_adaptation`), ``(S_c - S_r) / (|S_c| + |S_r|)``, in [-1, 1]
+    (0 when both are 0).
+
+    Herzfeld, Vaswani, Marko and Shadmehr (Science 2014) measured single-trial adaptation
+    with channel - field - channel triplets while the field's sign switched rarely or
+    often: it grew in the slowly switching environment and shrank in the rapidly
+    switching one, so that late in training it was clearly larger in the consistent
+    environment. The contrast compares the two environments run from the same state; it
+    is ``(r - 1) / (r + 1)`` for a ratio ``r = S_c / S_r`` of two positive means, and
+    unlike the ratio it stays defined and ordered when ``S_r`` is 0 or negative. The
+    criterion asks for more than a difference of sign noise: a contrast above 0.1, i.e.
+    ``S_c > 1.22 S_r`` when both are positive.
+
+    Parameters
+    ----------
+    series : dict
+        ``{"consistent": record with phase consistent, "random": record with phase
+        random}``, each with its triplets.
+    """
+    s_c = float(np.mean(single_trial_adaptation(series["consistent"], "consistent")))
+    s_r = float(np.mean(single_trial_adaptation(series["random"], "random")))
+    den = abs(s_c) + abs(s_r)
+    return float((s_c - s_r) / den) if den > 0 else 0.0
+
+
 @dataclass(frozen=True)
 class PhenomenonCriterion:
     """How a phenomenon is measured and when it counts as shown.
@@ -296,6 +356,13 @@ CRITERIA = {c.phenomenon: c for c in (
         "after two A trials over the same trials without them, minus the same rise "
         "from the baseline state, / index at the end of A > 0.1",
         evoked_recovery_effect, 0.1),
+    PhenomenonCriterion(
+        "consistency", "environmental consistency: single-trial adaptation (index of "
+        "the channel trial after one +b_c trial minus that of the channel trial before "
+        "it, mean over the triplets) in an environment whose field sign switches with "
+        "probability 0.1 per trial, S_c, against one switching with probability 0.9, "
+        "S_r, both from the baseline state: contrast (S_c - S_r) / (|S_c| + |S_r|) > 0.1",
+        consistency_effect, 0.1),
 )}
 
 

@@ -1,8 +1,11 @@
 """The paradigms' schedules: phase lengths (:class:`ParadigmSizes`) and the protocols of
-adaptation, savings, interference and spontaneous and evoked recovery."""
+adaptation, savings, interference, spontaneous and evoked recovery, and environmental
+consistency."""
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+
+import numpy as np
 
 from symmotor.control.paradigms.trials import (REFERENCE_B_C, channel_phase, channel_values,
                                                expand, phase_of, spaced_positions,
@@ -12,7 +15,8 @@ from symmotor.control.protocol import Block, Protocol
 __all__ = ["recovery_probes", "ParadigmSizes", "PARADIGM_SIZES", "QUICK_SIZES", "cue_of",
            "field_block", "adaptation_protocol", "exposure_protocol",
            "interference_protocol", "recovery_protocol", "evoked_protocols",
-           "index_at_or_below", "concat"]
+           "index_at_or_below", "concat", "switching_signs", "consistency_protocols",
+           "CONSISTENCY_PHASES"]
 
 
 @dataclass(frozen=True)
@@ -46,6 +50,17 @@ class ParadigmSizes:
         Field trials of A among the channel trials (evoked recovery).
     evoked_after : int
         Channel trials after that pair that are compared (whole sets of eight).
+    consistency : int
+        Field trials of each environment of the consistency paradigm (the triplets come
+        on top).
+    triplets : int
+        Channel - field (+b_c) - channel triplets in each environment.
+    triplet_from : int
+        No triplet before this trial of the environment (the environment's statistics are
+        experienced first).
+    switch_consistent, switch_random : float
+        Probability per trial that the field's sign switches in the consistent and in the
+        random environment.
     b_c : float
         Strength of field A [N s/m]; B is ``-b_c``.
     """
@@ -62,6 +77,11 @@ class ParadigmSizes:
     clamp: int = 64
     evoked_pair: int = 2
     evoked_after: int = 24
+    consistency: int = 200
+    triplets: int = 10
+    triplet_from: int = 40
+    switch_consistent: float = 0.1
+    switch_random: float = 0.9
     b_c: float = 40.0
 
 
@@ -70,7 +90,8 @@ PARADIGM_SIZES = ParadigmSizes()
 #: A short schedule for ``--quick`` runs and tests (the numbers are not the reproduction).
 QUICK_SIZES = ParadigmSizes(baseline=8, adapt=16, washout=8, catches=1, catch_from=8,
                             b_exposure=8, retest=8, long_a=8, max_b=2, clamp=8,
-                            evoked_pair=2, evoked_after=8)
+                            evoked_pair=2, evoked_after=8, consistency=24, triplets=2,
+                            triplet_from=8)
 
 
 def cue_of(b_c, reference=REFERENCE_B_C):
@@ -221,6 +242,126 @@ def evoked_protocols(sizes=PARADIGM_SIZES, seed=0):
                  field={"b_c": sizes.b_c}, cue=cue_of(sizes.b_c), record_every=1)
     control = replace(pair, field=channel_values(), cue=0.0, observed=False)
     return pair + after, control + after
+
+
+#: Phase names of the consistency paradigm's two environments.
+CONSISTENCY_PHASES = ("consistent", "random")
+
+
+def switching_signs(n, p_switch, seed=0, n_plus=None, tries=100000):
+    """Signs (+1 / -1) of ``n`` trials of a two-state Markov chain that switches sign with
+    probability ``p_switch`` per trial (the first sign drawn at random), redrawn until
+    exactly ``n_plus`` trials are positive: the same mix of signs for any ``p_switch``.
+
+    Parameters
+    ----------
+    n : int
+        Trials.
+    p_switch : float
+        Probability of a switch from one trial to the next, in [0, 1].
+    seed : int
+        Seed of the draws.
+    n_plus : int, optional
+        Positive trials (``n // 2`` by default).
+    tries : int
+        Draws before giving up.
+
+    Returns
+    -------
+    array of int (n,)
+    """
+    n = int(n)
+    n_plus = n // 2 if n_plus is None else int(n_plus)
+    if n < 1 or not 0 <= n_plus <= n or not 0.0 <= p_switch <= 1.0:
+        raise ValueError(f"need n >= 1, 0 <= n_plus <= n and p_switch in [0, 1], got "
+                         f"n={n}, n_plus={n_plus}, p_switch={p_switch}")
+    rng = np.random.default_rng(seed)
+    for _ in range(int(tries)):
+        first = 1 if rng.random() < 0.5 else -1
+        flips = np.r_[0, (rng.random(n - 1) < p_switch).astype(int)]
+        signs = first * (-1) ** np.cumsum(flips)
+        if int(np.sum(signs > 0)) == n_plus:
+            return signs.astype(int)
+    raise ValueError(f"no sequence of {n} trials switching with probability {p_switch} "
+                     f"has {n_plus} positive trials in {tries} draws")
+
+
+def _environment(name, signs, pairs, positions, triplet_pairs, b_c):
+    """Blocks of one environment: runs of one sign (field ``sign * b_c``, cued), with the
+    triplet ``k`` (channel, +b_c, channel, to one target) before trial ``positions[k]``."""
+    blocks, piece, last = [], 0, 0
+    at = dict(zip(positions, range(len(positions))))
+
+    def run(lo, hi):
+        nonlocal piece
+        while lo < hi:
+            end = lo + 1
+            while end < hi and signs[end] == signs[lo]:
+                end += 1
+            f = float(signs[lo]) * b_c
+            blocks.append(Block(f"{name}.{piece}", reaches=end - lo, targets=pairs[lo:end],
+                                order="fixed", field={"b_c": f}, cue=cue_of(f),
+                                record_every=1))
+            piece += 1
+            lo = end
+
+    for i in sorted(at):
+        run(last, i)
+        k, pair = at[i], triplet_pairs[at[i]][None]
+        blocks.append(channel_phase(f"{name}.channel{2 * k}", 1, targets=pair))
+        blocks.append(Block(f"{name}.triplet{k}", reaches=1, targets=pair, order="fixed",
+                            field={"b_c": float(b_c)}, cue=cue_of(b_c), record_every=1))
+        blocks.append(channel_phase(f"{name}.channel{2 * k + 1}", 1, targets=pair))
+        last = i
+    run(last, len(signs))
+    return Protocol(tuple(blocks))
+
+
+def consistency_protocols(sizes=PARADIGM_SIZES, seed=0):
+    """Environmental consistency (Herzfeld, Vaswani, Marko and Shadmehr 2014): after the
+    baseline, an environment of ``consistency`` field trials whose curl field is ``+b_c``
+    or ``-b_c``, switching sign with probability ``switch_consistent`` per trial (long
+    runs), or ``switch_random`` (almost every trial); both have the same number of
+    positive trials (``consistency // 2``, :func:`switching_signs`), the same targets in
+    the same order, and the same ``triplets`` probes: a channel trial, a field trial of
+    ``+b_c`` and a channel trial, all three to one target (the controller's nets
+    generalise little across directions), inserted before trials drawn by
+    :func:`spaced_positions` from ``triplet_from`` on; the triplets' targets run through
+    the 8 directions in random order. Single-trial adaptation is the index of a triplet's
+    second channel trial minus that of its first
+    (:func:`~symmotor.control.paradigms.criteria.single_trial_adaptation`). Both
+    environments are meant to run from the same state (after the baseline).
+
+    Parameters
+    ----------
+    sizes : ParadigmSizes
+        ``baseline``, ``consistency``, ``triplets``, ``triplet_from``,
+        ``switch_consistent``, ``switch_random``, ``b_c``.
+    seed : int
+        Seed of the signs, orders and positions.
+
+    Returns
+    -------
+    consistent, random : Protocol
+        The baseline then the phase ``consistent`` / ``random``: field blocks
+        ``<phase>.<k>`` (one run of a sign each), and per triplet ``k`` the blocks
+        ``<phase>.channel<2k>``, ``<phase>.triplet<k>`` and ``<phase>.channel<2k+1>``
+        (the channel trials have cue 0 and ``observed=False``, as in
+        :func:`~symmotor.control.paradigms.trials.channel_phase`).
+    """
+    n = int(sizes.consistency)
+    base = field_block("baseline", sizes.baseline, 0.0, seed)
+    pairs = expand(Block("order", reaches=n, seed=seed + 10))[:n]
+    positions = spaced_positions(n, sizes.triplets, min(sizes.triplet_from, n - 1),
+                                 seed + 11)
+    trip = expand(Block("triplets", reaches=max(sizes.triplets, 1), seed=seed + 12))
+    trip = trip[:sizes.triplets]
+    out = []
+    for k, (phase, p) in enumerate(zip(CONSISTENCY_PHASES,
+                                       (sizes.switch_consistent, sizes.switch_random))):
+        signs = switching_signs(n, p, seed + 13 + k)
+        out.append(base + _environment(phase, signs, pairs, positions, trip, sizes.b_c))
+    return tuple(out)
 
 
 def recovery_probes(block, n):
