@@ -288,9 +288,26 @@ def test_quick_section_contract_and_verdicts(tmp_path):
         fit = res["two_state_fit"][name]
         assert {"A_f", "B_f", "A_s", "B_s", "rmse"} <= set(fit)
         assert all(0 <= fit[k] <= 1 for k in twostate.NAMES) and fit["rmse"] >= 0
+        for ph in ("spontaneous_recovery", "evoked_recovery"):
+            m = res["diagnostics"][name]["mechanism"][ph]
+            assert {"lambda_A_start", "lambda_A_end", "weight_change", "carried_by"} <= set(m)
+            n = 1 if name == "fixed" else 2
+            assert len(m["weight_change"]["W"]) == len(m["weight_change"]["V"]) == n
+            again = pd.mechanism(m["lambda_start"], m["lambda_end"], m["index_start"],
+                                 m["index_end"], m["module_index_start"],
+                                 m["module_index_end"], m["a_module"])
+            assert again["carried_by"] == m["carried_by"]
+        env = res["diagnostics"][name]["consistency"]
+        assert [env[p]["positive"] for p in pd.CONSISTENCY_PHASES] == \
+            [pd.QUICK_SIZES.consistency // 2] * 2
+        ser = res["consistency"][name]["series"]
+        assert all(len(pd.single_trial_adaptation(ser[p], p)) == pd.QUICK_SIZES.triplets
+                   for p in pd.CONSISTENCY_PHASES)
     report = (tmp_path / "report.md").read_text()
     assert report.index("Criteria (fixed before the runs") < report.index("Effect x strategy")
-    for fig in ("paradigms_adaptation", "paradigms_learning_curves", "paradigms_recovery"):
+    assert "mechanism of evoked_recovery" in report
+    for fig in ("paradigms_adaptation", "paradigms_learning_curves", "paradigms_recovery",
+                "paradigms_consistency"):
         assert (tmp_path / "figures" / f"{fig}.png").is_file()
 
 

@@ -1,13 +1,15 @@
 """Section ``paradigms``: the classical motor-adaptation paradigms run on the controller
 with every gating strategy - adaptation and after-effects, savings, anterograde and
-retrograde interference, spontaneous and evoked recovery - and the two-state model fitted
-to each strategy's spontaneous-recovery series."""
+retrograde interference, spontaneous and evoked recovery, environmental consistency - the
+two-state model fitted to each strategy's spontaneous-recovery series, and what carries
+each recovery effect (expression or weights)."""
 from __future__ import annotations
 
 import copy
 import time
 
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from symmotor.analysis import twostate
 from symmotor.control import paradigms as pd
@@ -31,6 +33,8 @@ COLORS = {"fixed": "C0", "softmax": "C1", "bayes": "C2", "consolidating": "C3",
           "pooled": "C5", "cued": "C4", "contextual": "C6"}
 PHASE_COLORS = {"A": "C3", "adapt": "C3", "readapt": "C3", "retest": "C3", "pair": "C3",
                 "naive": "C3", "B": "C0", "clamp": "0.6", "after": "0.6"}
+#: Environment colours of the consistency figure.
+ENV_COLORS = {"consistent": "C3", "random": "0.45"}
 
 
 def _strategies(ctx):
@@ -80,10 +84,68 @@ def _trim(rec, phases=None):
     return {k: [rec[k][i] for i in keep] for k in KEYS}
 
 
+def _triplets(rec):
+    """The triplets of a consistency record (its channel trials and the field trials
+    between them), with the keys of :data:`KEYS`."""
+    keep = [i for i, b in enumerate(rec["block"])
+            if ".channel" in b or ".triplet" in b]
+    return {k: [rec[k][i] for i in keep] for k in KEYS}
+
+
+def _environment(rec, phase):
+    """Switch statistics of an environment's own field trials (triplets left out), and
+    the sign of the field trial before each triplet (0: none)."""
+    own = [(b, bc) for b, bc, p in zip(rec["block"], rec["b_c"], rec["phase"])
+           if p == phase and ".channel" not in b and ".triplet" not in b]
+    signs = np.sign([bc for _, bc in own])
+    before, last = [], 0.0
+    for b, bc, p in zip(rec["block"], rec["b_c"], rec["phase"]):
+        if p != phase:
+            continue
+        if ".channel" in b:
+            if int(b.rsplit("channel", 1)[1]) % 2 == 0:
+                before.append(int(last))
+        elif ".triplet" not in b:
+            last = float(np.sign(bc))
+    return {"trials": int(signs.size), "positive": int(np.sum(signs > 0)),
+            "switch_rate": float(np.mean(signs[1:] != signs[:-1])) if signs.size > 1
+            else 0.0, "sign_before_triplet": before}
+
+
+def _mechanisms(ctrl, states):
+    """What carries the index change of spontaneous recovery (over the clamp, from the
+    state after B) and of evoked recovery (over the pair and the channel trials after it,
+    from the state after the clamp): :func:`~symmotor.control.paradigms.mechanism` of
+    the gated and the per-module indices (all 8 directions) and lambda at the two ends,
+    with the per-module weight changes (:func:`~symmotor.control.paradigms.weight_changes`).
+    The A module is the one whose own index after A is largest. Leaves the controller in
+    the last state probed."""
+    pairs = pd.expand(Block("probe", reaches=8, order="fixed"))
+
+    def indices(state):
+        ctrl.state = state
+        return (pd.probe_mean(ctrl, pairs),
+                [pd.probe_mean(ctrl, pairs, only=i) for i in range(ctrl.n)])
+
+    a_module = int(np.argmax(indices(states["A"])[1]))
+    out = {}
+    for key, (s0, s1) in (("spontaneous_recovery", (states["B"], states["clamp"])),
+                          ("evoked_recovery", (states["clamp"], states["evoked"]))):
+        (g0, m0), (g1, m1) = indices(s0), indices(s1)
+        m = pd.mechanism(s0.lam, s1.lam, g0, g1, m0, m1, a_module)
+        out[key] = {**m, "weight_change": pd.weight_changes(s0, s1),
+                    "lambda_start": [float(v) for v in s0.lam],
+                    "lambda_end": [float(v) for v in s1.lam],
+                    "module_index_start": m0, "module_index_end": m1,
+                    "expressed_end": int(np.argmax(s1.lam))}
+    return out
+
+
 def _run(ctx, name, sz, c1):
     """Every paradigm for one strategy from the task-1 controller ``c1``; returns the
-    series of each phenomenon, the spontaneous-recovery record, the modules' indices and
-    the wall time."""
+    series of each phenomenon, the spontaneous-recovery record, the modules' indices,
+    the wall time and the extra diagnostics (the consistency environments and the
+    recovery mechanisms)."""
     make = _factory(ctx, name, c1)
     seed = ctx.seed
     t0 = time.time()
@@ -119,9 +181,11 @@ def _run(ctx, name, sz, c1):
 
     ctrl.state = after_base
     parts = [rec_b]
+    states = {}
     for block in rest.blocks:
         parts.append(pd.run_protocol(ctrl, block, probe=pd.recovery_probes,
                                      stop={"B": pd.index_at_or_below(0.0)}))
+        states[block.name] = ctrl.state
         _module_indices(ctrl, f"after {block.name}", modules["recovery"], ctx.quick)
     rec_d = pd.concat(*parts)
     after_clamp = ctrl.state
@@ -132,7 +196,17 @@ def _run(ctx, name, sz, c1):
                              ("naive_control", after_base, control)):
         ctrl.state = state
         branches[key] = _trim(pd.run_protocol(ctrl, prot))
+        if key == "evoked":
+            states["evoked"] = ctrl.state
     ctx.log(f"{name}: recovery {time.time() - t0:.0f} s")
+
+    consistency, environments = {}, {}
+    for phase, prot in zip(pd.CONSISTENCY_PHASES, pd.consistency_protocols(sz, seed)):
+        rec = from_baseline(prot)
+        consistency[phase] = _triplets(rec)
+        environments[phase] = _environment(rec, phase)
+    ctx.log(f"{name}: consistency {time.time() - t0:.0f} s")
+    extra = {"consistency": environments, "mechanism": _mechanisms(ctrl, states)}
 
     series = {
         "adaptation": {"trials": _trim(rec_a, ("baseline", "adapt"))},
@@ -143,8 +217,9 @@ def _run(ctx, name, sz, c1):
         "retrograde": {"trials": _trim(rec_i)},
         "spontaneous_recovery": {"trials": _trim(rec_d)},
         "evoked_recovery": {"trials": _trim(rec_d, ("baseline", "A")), **branches},
+        "consistency": consistency,
     }
-    return series, rec_d, modules, time.time() - t0
+    return series, rec_d, modules, time.time() - t0, extra
 
 
 def _two_state_inputs(rec):
@@ -332,6 +407,39 @@ def _recovery_fig(out, fits, names):
     return fig
 
 
+def _consistency_fig(out, names):
+    fig, axes = plt.subplots(1, len(names), figsize=(2.4 * len(names) + 0.6, 2.9),
+                             sharey=True, squeeze=False)
+    for ax, name in zip(axes[0], names):
+        ser = out[name]["consistency"]
+        for phase in pd.CONSISTENCY_PHASES:
+            sta = pd.single_trial_adaptation(ser[phase], phase)
+            k = np.arange(1, len(sta) + 1)
+            ax.plot(k, sta, "o-", ms=3, lw=0.8, color=ENV_COLORS[phase],
+                    label=f"{phase} (mean {sta.mean():.3g})")
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("triplet")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.legend(fontsize=6)
+    axes[0, 0].set_ylabel("single-trial adaptation\n(index after - before)")
+    fig.suptitle("Environmental consistency: single-trial adaptation of each "
+                 "channel - field (+b_c) - channel triplet", fontsize=10)
+    _layout(fig, left=0.07, bottom=0.6)
+    return fig
+
+
+def _mechanism_cell(m):
+    a = m["a_module"]
+    wc = m["weight_change"]
+    return (f"{m['carried_by']}: index {m['index_start']:.3g} -> {m['index_end']:.3g}, "
+            f"lambda predicts {m['expression_change']:+.3g}, module indices "
+            f"{m['weights_change']:+.3g}; lambda_A (module {a + 1}) "
+            f"{m['lambda_A_start']:.2f} -> {m['lambda_A_end']:.2f}; relative weight change "
+            "W / V per module " + ", ".join(f"{w:.2g} / {v:.2g}"
+                                            for w, v in zip(wc["W"], wc["V"])))
+
+
 def _matrix(out, names):
     lines = ["| phenomenon (criterion) | " + " | ".join(names) + " |",
              "|---|" + "---|" * len(names)]
@@ -358,7 +466,7 @@ def paradigms(ctx):
     c1 = _single(ctx, "task1")[0]
     # the strategies are independent: run side by side (thread_map), reported in order
     runs = thread_map(lambda name: _run(ctx, name, sz, c1), names)
-    for name, (series, rec_d, modules, wall) in zip(names, runs):
+    for name, (series, rec_d, modules, wall, extra) in zip(names, runs):
         walls[name] = wall
         raw[name] = series
         for ph, ser in series.items():
@@ -378,7 +486,7 @@ def paradigms(ctx):
             else None,
             "washout": _washout(series["savings"]["trials"]),
             "module_index": modules if name != "fixed" else None,
-            "wall_s": wall}
+            "wall_s": wall, **extra}
     out = {ph: res[ph] for ph in pd.CRITERIA}
     ctx.savefig(_adaptation_fig(raw, names), "paradigms_adaptation",
                 "Early signed perpendicular error of every reach (mean over the first half "
@@ -396,6 +504,12 @@ def paradigms(ctx):
                 "the smaller retention A is called fast), the responsibility of module 2 "
                 "(grey line) and, after the clamp, the channel trials after two A trials "
                 "and without them.")
+    ctx.savefig(_consistency_fig(raw, names), "paradigms_consistency",
+                "Single-trial adaptation (adaptation index of the channel trial after one "
+                "+b_c trial minus that of the channel trial before it, same target) of "
+                "each triplet, in the consistent environment (the field's sign switches "
+                "with probability 0.1 per trial) and in the random one (0.9), both run "
+                "from the state after the baseline.")
     criteria = {ph: {"statement": c.statement, "threshold": c.threshold,
                      "shown_if": "above" if c.above else "below"}
                 for ph, c in pd.CRITERIA.items()}
@@ -420,6 +534,28 @@ def paradigms(ctx):
              "lengths: "
              + ", ".join(f"{k} {v}" for k, v in vars(sz).items()) + ".")
     ctx.note("Effect x strategy (effect, criterion met):\n\n" + _matrix(out, names))
+    ctx.note("Environmental consistency: after the baseline, "
+             f"{sz.consistency} field trials of +-{sz.b_c:g} N s/m (half of each sign; "
+             "the same targets in the same order) whose sign switches with probability "
+             f"{sz.switch_consistent:g} per trial (consistent) or {sz.switch_random:g} "
+             f"(random), each with the same {sz.triplets} triplets (channel, +b_c, "
+             "channel to one target, cue 0 on the channel trials) from trial "
+             f"{sz.triplet_from} on; both environments start from the state after the "
+             "baseline. Switch rates drawn: " + ", ".join(
+                 f"{ph} {diagnostics[names[0]]['consistency'][ph]['switch_rate']:.2f}"
+                 for ph in pd.CONSISTENCY_PHASES) + ".")
+    ctx.note("Mechanism of the recovery effects (`diagnostics.<strategy>.mechanism`): "
+             "over the clamp (spontaneous recovery, from the state after B) and over the "
+             "two A trials and the channel trials after them (evoked recovery, from the "
+             "state after the clamp), the change D of the gated adaptation index (probes, "
+             "all 8 directions) against the change that the responsibilities predict with "
+             "every module's own index frozen at the start, sum_i (lambda_end,i - "
+             "lambda_start,i) I_start,i; `carried_by` is `expression` if that accounts "
+             f"for more than {pd.MECHANISM_FRACTION:.0%} of D, `weights` otherwise, and "
+             f"`none` if |D| < {pd.MECHANISM_TOL:g} "
+             "(`symmotor.control.paradigms.mechanism`). The A module is the one whose own "
+             "index after A is largest; weight changes are relative Frobenius norms "
+             "||W_end - W_start|| / ||W_start|| per module (inverse W, forward V).")
     pub = twostate.PUBLISHED
     ref = published_recovery(sz)
     for name in names:
@@ -434,6 +570,10 @@ def paradigms(ctx):
                 " / ".join(f"{ts[k]:.3g} (at its bound)" if k in ts["at_bound"] else
                            f"{ts[k]:.3g} +- {ts['ci95'][k]:.2g}" for k in twostate.NAMES)
                 + f"; {ts['rmse']:.3g} (one state: {ts['one_state']['rmse']:.3g})")
+        for ph, m in diagnostics[name]["mechanism"].items():
+            ctx.row(f"paradigms [{name}] mechanism of {ph}",
+                    f"expression if lambda accounts for > {pd.MECHANISM_FRACTION:.0%} of "
+                    "the index change", _mechanism_cell(m))
     ctx.note("Two-state model: published values A_f 0.92, B_f 0.03, A_s 0.996, B_s 0.004 "
              "(Smith, Ghazizadeh and Shadmehr 2006, PLoS Biology 4(6): e179, the "
              "parameters of their model of human force-field adaptation). Fits here: `scipy.optimize.least_squares` on "
