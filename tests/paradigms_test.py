@@ -290,7 +290,8 @@ def test_quick_section_contract_and_verdicts(tmp_path):
         assert all(0 <= fit[k] <= 1 for k in twostate.NAMES) and fit["rmse"] >= 0
         for ph in ("spontaneous_recovery", "evoked_recovery"):
             m = res["diagnostics"][name]["mechanism"][ph]
-            assert {"lambda_A_start", "lambda_A_end", "weight_change", "carried_by"} <= set(m)
+            assert {"lambda_A_start", "lambda_A_end", "weight_change",
+                    "carried_by"} <= set(m)
             n = 1 if name == "fixed" else 2
             assert len(m["weight_change"]["W"]) == len(m["weight_change"]["V"]) == n
             again = pd.mechanism(m["lambda_start"], m["lambda_end"], m["index_start"],
@@ -358,7 +359,8 @@ def test_consistency_protocols(sz):
             assert [b.name for b in (c0, f, c1)] == [f"{phase}.channel{2 * k}",
                                                       f"{phase}.triplet{k}",
                                                       f"{phase}.channel{2 * k + 1}"]
-            assert [pd.trial_kind(b) for b in (c0, f, c1)] == ["channel", "field", "channel"]
+            kinds = [pd.trial_kind(b) for b in (c0, f, c1)]
+            assert kinds == ["channel", "field", "channel"]
             assert f.field == {"b_c": sz.b_c} and f.cue == 1.0 and f.observed
             assert not c0.observed and not c1.observed and c0.cue == c1.cue == 0.0
             assert c0.learn and c1.learn

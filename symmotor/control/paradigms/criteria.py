@@ -9,7 +9,8 @@ import numpy as np
 __all__ = ["select", "set_means", "normalised_adaptation", "trials_to_criterion",
            "adaptation_effect", "after_effect", "savings_effect", "anterograde_effect",
            "retrograde_effect", "spontaneous_recovery_effect", "evoked_recovery_effect",
-           "single_trial_adaptation", "consistency_effect", "PhenomenonCriterion", "CRITERIA", "evaluate"]
+           "single_trial_adaptation", "consistency_effect", "PhenomenonCriterion",
+           "CRITERIA", "evaluate"]
 
 
 def select(trials, key, phase=None, kind=None):
