@@ -4,6 +4,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from symmotor.control.contextual import Contextual
+
 from symmotor.control import gating
 from symmotor.control.controller import Controller
 from symmotor.control.gating import GatingParams, Softmax, Strategy, soft_max
@@ -188,7 +190,7 @@ def test_initial_state_credits_recorded_use_only_where_the_state_is_use(cls):
     s = cls()
     z = s.initial_state(3, use=[450.0, 2.5])
     assert z.shape == (s.n_state(3),)
-    if issubclass(cls, (gating.Fixed, gating.Consolidating)):
+    if issubclass(cls, (gating.Fixed, gating.Consolidating, Contextual)):
         # the use first (contextual inference keeps the recent experience after it)
         np.testing.assert_array_equal(z[:3], [450.0, 2.5, 0.0])
     else:

@@ -16,41 +16,45 @@ probability of that context, filtered by the continuous HMM of
 
 Equations
 ---------
-The state ``z = [u, w, r]`` holds each module's competent use ``u_i`` (seconds,
-:func:`~symmotor.control.gating.competent_use`, as in
-:class:`~symmotor.control.gating.Consolidating`), its recent experience ``w_i`` (seconds of
-responsibility, forgotten over ``memory`` seconds) and its whole experience ``r_i``
-(seconds of responsibility). With ``o`` the
-observation flag (``observed``: 0 on error-clamp trials, where the wall holds the hand
-on the path and the errors do not measure the perturbation, 1 otherwise)::
+The state ``z = [u, w, r]`` holds each module's competent use ``u_i``, its recent
+experience ``w_i`` (seconds of responsibility, forgotten over ``memory`` seconds) and its
+whole experience ``r_i`` (seconds of responsibility). With ``o`` the observation flag
+(``observed``: 0 on error-clamp trials, where the wall holds the hand on the path and the
+errors do not measure the perturbation; 1 otherwise)::
 
-    dlam_i = o kappa lam_i (ebar - e_i) + q (pi_i - lam_i)         (the HMM filter)
-    pi_i   = (w_i + a f_i) / sum_j (w_j + a f_j)                    (the prior)
-    f_i    = v_i prod_{j<i} (1 - v_j),   v_i = exp(-r_i / engage_use)
-    e_i    = sq_err_i / (2 s_i) + log s_i                           (the likelihood)
-    s_i    = v_i sig2_i + (1 - v_i) (k sigbar^2 + u_i sig2_i) / (k + u_i)
-    du_i   = o lam_i c_i,   dw_i = o lam_i - w_i / memory,   dr_i = o lam_i,
-    c_i    = exp(-sq_err_i / (2 surprise sig2_i)),   dsig2_i = o (5.6)
+    dlam_i  = o kappa lam_i (ebar - e_i) + q (pi_i - lam_i)       (the HMM filter)
+    e_i     = sq_err_i / (2 sig2_i) + log sig2_i                  (the likelihood)
+    pi_i    = (w_i + a f_i) / sum_j (w_j + a f_j)                  (the prior)
+    f_i     = v_i prod_{j<i} (1 - v_j),   v_i = exp(-r_i / engage_use)
+    dsig2_i = o lam_i (1 / tau_sigma + 1 / (r_i + 1 s)) (-sig2_i + alpha sq_err_i)
+    du_i    = o lam_i c_i,   c_i = exp(-sq_err_i / (2 surprise sig2_i))
+    dw_i    = o lam_i - w_i / memory,   dr_i = o lam_i
+    gain_i  = o lam_i ** gate_power / (1 + (1 - c_i) u_i / protect)  (learning)
 
-``v_i`` is 1 for a spare module (never responsible yet) and 0 for an engaged one; ``f``
-marks the first spare of the pool, the only one the prior offers for a new context (mass
-``a``, the ``concentration``), so spares are engaged one at a time and the pool is capped
-by the number of modules. A spare is judged by the variance it was given (``sig2_i``,
-10 for an empty module: a broad prior predictive), so it takes the responsibility only
-when the engaged modules explain the data worse than that; an engaged module by the
-pooled estimate of :class:`~symmotor.control.gating.Pooled` (``k`` = ``usage_scale``,
-``sigbar^2 = sum_j lam_j sig2_j``). A module is competent (``c_i`` near 1) where its
-errors are within its own noise level (``surprise`` times its variance; unlike
-:func:`~symmotor.control.gating.competence`'s fixed scale, this holds for a module whose
-noise is large). Learning is gated by ``lam_i ** gate_power / (1 + (1 - c_i) u_i /
-protect)`` (a module learns slowly what it does not explain, in proportion to its
-competent use) and switched off where ``o = 0`` (no state feedback, no update of the memories, as in COIN). ``q`` is the
-switch rate (``GatingParams.switch_rate``: the stickiness is ``1 - q dt`` per step).
+``ebar = sum_j lam_j e_j``; ``q`` is the switch rate (``GatingParams.switch_rate``: the
+stickiness is ``1 - q dt`` per step), ``kappa``, ``tau_sigma``, ``alpha`` =
+``variance_alpha`` and ``gate_power`` are fields of
+:class:`~symmotor.control.gating.GatingParams`.
 
-Where the errors are uninformative (``o = 0``, or equal errors), lambda relaxes to ``pi``
-at rate ``q``: the most recently experienced modules are expressed again (COIN's
-spontaneous recovery), and a few informative trials of a known context move lambda back
-(evoked recovery).
+- **Recruitment.** ``v_i`` is 1 for a spare module (never responsible yet) and 0 for an
+  engaged one; ``f`` marks the first spare of the pool, the only one the prior offers for
+  a new context (mass ``a``, the ``concentration``), so spares are engaged one at a time
+  and the pool is capped by the number of modules. A spare is judged by the variance it
+  was given (10 for task 3's empty module: a broad prior predictive), so it takes the
+  responsibility only when the engaged modules explain the data worse than that.
+- **Variances.** Each module's variance is the running mean of ``alpha sq_err`` over the
+  time it was responsible, forgotten over ``tau_sigma`` (the thesis's (5.6) once
+  ``r_i >> tau_sigma``): a newly engaged module's variance soon measures its own errors
+  instead of keeping its prior guess.
+- **Consolidation.** A module is competent (``c_i`` near 1) where its errors are within
+  ``surprise`` times its own variance; it learns data it does not explain at a rate
+  divided by ``1 + u_i / protect``, so an experienced module is not rewritten by a new
+  context before the responsibilities have switched.
+- **Channel trials.** Where ``o = 0`` there is no evidence, no learning and no update of
+  the variances and experience (no state feedback, no update of the memories, as in
+  COIN): lambda relaxes to ``pi`` at rate ``q``, so the most recently experienced modules
+  are expressed again (COIN's spontaneous recovery), and a few informative trials of a
+  known context move lambda back (evoked recovery).
 
 Examples
 --------
@@ -65,15 +69,14 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from symmotor.control.gating import (Pooled, neg_log_likelihood, pooled_variance,
-                                     register_strategy, usage_start)
+from symmotor.control.gating import Bayes, register_strategy, usage_start
 from symmotor.model.params import check_positive
 
 __all__ = ["Contextual"]
 
 
 @register_strategy
-class Contextual(Pooled):
+class Contextual(Bayes):
     """Contextual inference with recruitment from a pool (the module docstring's
     equations).
 
@@ -89,20 +92,19 @@ class Contextual(Pooled):
     memory : float
         Time constant [s] over which experience is forgotten in the prior.
     protect : float
-        Consolidation scale [s]: a module learns data it misses at the rate
-        ``lam ** gate_power / (1 + (1 - c) u / protect)``.
+        Consolidation scale [s] of the competent use.
     surprise : float
-        Errors up to ``surprise`` times a module's variance count as explained
-        (competence ``c = exp(-sq_err / (2 surprise sig2))``).
+        Errors up to ``surprise`` times a module's variance count as explained.
     **constants
         Fields of :class:`~symmotor.control.gating.GatingParams`.
     """
 
     name = "contextual"
     reads_observed = True
+    defaults = {"gate_power": 5.0}
 
     def __init__(self, params=None, concentration=10.0, engage_use=5.0, memory=100.0,
-                 protect=150.0, surprise=4.0, **constants):
+                 protect=10.0, surprise=4.0, **constants):
         super().__init__(params, **constants)
         for key, value in (("concentration", concentration), ("engage_use", engage_use),
                            ("memory", memory), ("protect", protect),
@@ -122,8 +124,8 @@ class Contextual(Pooled):
     def initial_state(self, n, use=None):
         """``[u, w, r]``: the competent use ``use`` of the first modules
         (:func:`~symmotor.control.gating.usage_start`), the recent experience of
-        continuous use over that time, ``memory (1 - exp(-u / memory))``, and the whole
-        experience ``u``.
+        continuous use over that time, ``memory (1 - exp(-use / memory))``, and the whole
+        experience ``use``.
 
         Examples
         --------
@@ -134,13 +136,14 @@ class Contextual(Pooled):
         return np.concatenate([u, self.memory * (1 - np.exp(-u / self.memory)), u])
 
     @staticmethod
-    def _parts(z):
+    def parts(z):
+        """``(u, w, r)``: competent use, recent and whole experience."""
         n = z.numel() // 3
         return z[:n], z[n:2 * n], z[2 * n:]
 
     def spare(self, z):
         """``v_i = exp(-r_i / engage_use)``: 1 for a spare module, 0 for an engaged one."""
-        return ca.exp(-self._parts(z)[2] / self.engage_use)
+        return ca.exp(-self.parts(z)[2] / self.engage_use)
 
     def newcomer(self, z):
         """``f_i = v_i prod_{j<i} (1 - v_j)``: the first spare module of the pool."""
@@ -155,30 +158,28 @@ class Contextual(Pooled):
     def prior(self, lam, z, cue):
         """``pi = (w + a f) / sum(w + a f)``: recent experience, and the concentration on
         the first spare."""
-        p = self._parts(z)[1] + self.concentration * self.newcomer(z)
+        p = self.parts(z)[1] + self.concentration * self.newcomer(z)
         return p / ca.sum1(p)
-
-    def evidence(self, lam, sig2, sq_err, z):
-        """``sq_err_i / (2 s_i) + log s_i``: a spare on its own variance, an engaged
-        module on the pooled estimate."""
-        u = self._parts(z)[0]
-        k, v = self.params.usage_scale, self.spare(z)
-        shrunk = (k * pooled_variance(lam, sig2) + u * sig2) / (k + u)
-        return neg_log_likelihood(sq_err, v * sig2 + (1 - v) * shrunk)
 
     def competence(self, sq_err, sig2):
         """``c_i = exp(-sq_err_i / (2 surprise sig2_i))``: the errors against the module's
         own noise level."""
         return ca.exp(-sq_err / (2 * self.surprise * sig2))
 
+    def variance_rate(self, lam, sig2, sq_err, z):
+        """The running mean of ``alpha sq_err`` over the responsible time, forgotten over
+        ``tau_sigma``."""
+        p, r = self.params, self.parts(z)[2]
+        return lam * (1 / p.tau_sigma + 1 / (r + 1.0)) * (-sig2 + p.variance_alpha * sq_err)
+
     def _z_rate(self, lam, z, sq_err, sig2, observed):
-        w = self._parts(z)[1]
+        w = self.parts(z)[1]
         return ca.vertcat(observed * lam * self.competence(sq_err, sig2),
                           observed * lam - w / self.memory, observed * lam)
 
     def rates(self, lam, sig2, sq_err, z, cue, observed=1):
-        """Rates of the HMM filter (evidence only where ``observed``), of (5.6) and of
-        the state."""
+        """Rates of the HMM filter (evidence only where ``observed``), of the variances and
+        of the state."""
         p = self.params
         e = self.evidence(lam, sig2, sq_err, z)
         dlam = (observed * p.kappa * lam * (ca.dot(lam, e) - e)
@@ -201,7 +202,7 @@ class Contextual(Pooled):
     def learning_gain(self, lam, z, sq_err, sig2, observed=1):
         """``lam ** gate_power / (1 + (1 - c) u / protect)``, off where not
         ``observed``."""
-        u = self._parts(z)[0]
+        u = self.parts(z)[0]
         miss = 1 - self.competence(sq_err, sig2)
         return observed * lam ** self.params.gate_power / (1 + miss * u / self.protect)
 
