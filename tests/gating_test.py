@@ -140,9 +140,9 @@ def test_novelty_lets_a_new_module_learn_what_no_other_module_explains():
 def test_forward_gain_is_the_learning_gain_itself_unless_a_strategy_says_otherwise():
     """The default hook returns the very expression, so the step's graph (and every
     checkpoint fingerprint) is unchanged for the strategies that do not override it."""
-    syms = [ca.SX.sym(k, 2) for k in "lzqs"]
     for name in sorted(gating.STRATEGIES):
         s = gating.get_strategy(name)
+        syms = [ca.SX.sym(k, s.n_state(2) if k == "z" else 2) for k in "lzqs"]
         gain = s.learning_gain(*syms)
         same = s.fd_learning_gain(*syms, gain) is gain
         assert same == (name != "novelty"), name

@@ -13,7 +13,8 @@ from symmotor.analysis.retention import classify_outcome
 from symmotor.control import gating
 from symmotor.control.protocol import Block, Protocol
 from symmotor.control.training import train, validate
-from symmotor.recipes import task3_controller, thesis_task
+from symmotor.control.contextual import Contextual
+from symmotor.recipes import pool_task, task3_controller, thesis_task
 from symmotor.reproduce.report import section
 from symmotor.reproduce.sections.tasks import (THESIS, _lambda_fig, _single, checkpoints,
                                                ik_model)
@@ -47,11 +48,30 @@ def strategy_for(ctx, name):
 CONTEXTS = (("context1", 0.0, 0.0), ("context2", 40.0, 1.0))
 
 
-def train_task3(ctx, name, traced=False):
-    """Task 3 with strategy ``name``; with ``traced`` every set is run (no checkpoint) and
-    recorded by :func:`symmotor.analysis.retention.trace` (returned as the fifth item)."""
-    ctrl = task3_controller(ik_model(ctx), ctx.seed, strategy_for(ctx, name), ctx.quick,
+#: Empty modules of task 3's start for a strategy that recruits from a pool
+#: (:class:`~symmotor.control.contextual.Contextual`): task 3's empty module and one more,
+#: for a context that neither trained module explains (the half-strength field of
+#: ``alternating``). The other strategies start from task 3's pair.
+POOL = 2
+
+
+def task3_start(ctx, name):
+    """Task 3's controller for strategy ``name``: the task-1 module and task 3's empty
+    module (:func:`~symmotor.recipes.task3_controller`), or :data:`POOL` empty modules for
+    contextual inference (:func:`~symmotor.recipes.pool_task`, the same first two)."""
+    strategy = strategy_for(ctx, name)
+    if isinstance(strategy, Contextual):
+        return pool_task(ik_model(ctx), ctx.seed, ctx.quick, POOL, strategy,
+                         checkpoint=checkpoints(ctx), progress=ctx.progress)
+    return task3_controller(ik_model(ctx), ctx.seed, strategy, ctx.quick,
                             checkpoint=checkpoints(ctx), progress=ctx.progress)
+
+
+def train_task3(ctx, name, traced=False):
+    """Task 3 with strategy ``name`` (from :func:`task3_start`); with ``traced`` every set
+    is run (no checkpoint) and recorded by :func:`symmotor.analysis.retention.trace`
+    (returned as the fifth item)."""
+    ctrl = task3_start(ctx, name)
     spec = thesis_task("task3", ctx.seed, ctx.quick, name=f"task3_{name}", cue=1.0)
     t0 = time.time()
     rows = None
