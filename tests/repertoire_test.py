@@ -79,10 +79,11 @@ def test_step_is_first_order_in_its_rates_with_and_without_feedback():
         for dt in (1e-4, 1e-5):
             lam2, sig2_2, z2 = s.step(lam, sig2, sq, z, 0.0, dt, observed=o)
             assert np.max(np.abs(np.ravel((lam2 - lam) / dt - dlam))) < 1e3 * dt
-            np.testing.assert_allclose(np.ravel((sig2_2 - sig2) / dt), np.ravel(dsig2),
-                                       rtol=1e-9, atol=1e-12)
-            np.testing.assert_allclose(np.ravel((z2 - z) / dt), np.ravel(dz), rtol=1e-9,
-                                       atol=1e-12)
+            # sigma^2 and the state take the Euler step of their rates
+            np.testing.assert_allclose(np.ravel(sig2_2), np.ravel(sig2 + dt * dsig2),
+                                       rtol=1e-15, atol=0)
+            np.testing.assert_allclose(np.ravel(z2), np.ravel(z + dt * dz), rtol=1e-15,
+                                       atol=0)
 
 
 def test_only_the_first_spare_is_offered_for_a_new_context():

@@ -23,21 +23,26 @@ whole experience ``r_i`` (seconds of responsibility). With ``o`` the observation
 errors do not measure the perturbation; 1 otherwise)::
 
     dlam_i  = o kappa lam_i (ebar - e_i) + q (pi_i - lam_i)       (the HMM filter)
-    e_i     = sq_err_i / (2 sig2_i) + log sig2_i                  (the likelihood)
+    e_i     = (dof + 2) / 2 log(1 + sq_err_i / (dof sig2_i)) + log sig2_i  (likelihood)
     pi_i    = (w_i + a f_i) / sum_j (w_j + a f_j)                  (the prior)
     f_i     = v_i prod_{j<i} (1 - v_j),   v_i = exp(-r_i / engage_use)
     dsig2_i = o lam_i (1 / tau_sigma + 1 / (r_i + 1 s)) (-sig2_i + alpha sq_err_i)
     du_i    = o lam_i c_i,   c_i = exp(-sq_err_i / (2 surprise sig2_i))
-    dw_i    = o lam_i - w_i / memory,   dr_i = o lam_i
+    dw_i    = o lam_i - w_i / memory,   dr_i = o lam_i ** gate_power
     gain_i  = o lam_i ** gate_power / (1 + (1 - c_i) u_i / protect)  (learning)
 
-``ebar = sum_j lam_j e_j``; ``q`` is the switch rate (``GatingParams.switch_rate``: the
+``ebar = sum_j lam_j e_j``; the likelihood is a bivariate Student t of ``dof`` degrees of
+freedom and scale ``sig2_i`` per axis (the predictive of a Gaussian error of unknown
+variance: Gaussian, :func:`~symmotor.control.gating.neg_log_likelihood`, as ``dof`` goes
+to infinity), so one large error moves the posterior by a bounded amount and a switch of
+context takes a fraction of a reach rather than one step; ``q`` is the switch rate (``GatingParams.switch_rate``: the
 stickiness is ``1 - q dt`` per step), ``kappa``, ``tau_sigma``, ``alpha`` =
 ``variance_alpha`` and ``gate_power`` are fields of
 :class:`~symmotor.control.gating.GatingParams`.
 
-- **Recruitment.** ``v_i`` is 1 for a spare module (never responsible yet) and 0 for an
-  engaged one; ``f`` marks the first spare of the pool, the only one the prior offers for
+- **Recruitment.** ``v_i`` is 1 for a spare module (never the responsible one yet: ``r``
+  counts responsibility sharpened by ``gate_power``, so a module that only shares a
+  context is not engaged by it) and 0 for an engaged one; ``f`` marks the first spare of the pool, the only one the prior offers for
   a new context (mass ``a``, the ``concentration``), so spares are engaged one at a time
   and the pool is capped by the number of modules. A spare is judged by the variance it
   was given (10 for task 3's empty module: a broad prior predictive), so it takes the
@@ -69,7 +74,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from symmotor.control.gating import Bayes, register_strategy, usage_start
+from symmotor.control.gating import Bayes, neg_log_likelihood, register_strategy, usage_start
 from symmotor.model.params import check_positive
 
 __all__ = ["Contextual"]
@@ -95,6 +100,8 @@ class Contextual(Bayes):
         Consolidation scale [s] of the competent use.
     surprise : float
         Errors up to ``surprise`` times a module's variance count as explained.
+    dof : float
+        Degrees of freedom of the Student-t likelihood (``math.inf``: Gaussian).
     **constants
         Fields of :class:`~symmotor.control.gating.GatingParams`.
     """
@@ -104,17 +111,18 @@ class Contextual(Bayes):
     defaults = {"gate_power": 5.0}
 
     def __init__(self, params=None, concentration=10.0, engage_use=5.0, memory=100.0,
-                 protect=10.0, surprise=4.0, **constants):
+                 protect=10.0, surprise=4.0, dof=4.0, **constants):
         super().__init__(params, **constants)
         for key, value in (("concentration", concentration), ("engage_use", engage_use),
                            ("memory", memory), ("protect", protect),
-                           ("surprise", surprise)):
+                           ("surprise", surprise), ("dof", dof)):
             check_positive(key, value)
         self.concentration = float(concentration)
         self.engage_use = float(engage_use)
         self.memory = float(memory)
         self.protect = float(protect)
         self.surprise = float(surprise)
+        self.dof = float(dof)
 
     # -- the state --------------------------------------------------------------------
     def n_state(self, n):
@@ -161,6 +169,14 @@ class Contextual(Bayes):
         p = self.parts(z)[1] + self.concentration * self.newcomer(z)
         return p / ca.sum1(p)
 
+    def evidence(self, lam, sig2, sq_err, z):
+        """``e_i``: the Student-t negative log-likelihood of each module's error (Gaussian
+        for ``dof = inf``)."""
+        if np.isinf(self.dof):
+            return neg_log_likelihood(sq_err, sig2)
+        nu = self.dof
+        return (nu + 2) / 2 * ca.log1p(sq_err / (nu * sig2)) + ca.log(sig2)
+
     def competence(self, sq_err, sig2):
         """``c_i = exp(-sq_err_i / (2 surprise sig2_i))``: the errors against the module's
         own noise level."""
@@ -175,7 +191,8 @@ class Contextual(Bayes):
     def _z_rate(self, lam, z, sq_err, sig2, observed):
         w = self.parts(z)[1]
         return ca.vertcat(observed * lam * self.competence(sq_err, sig2),
-                          observed * lam - w / self.memory, observed * lam)
+                          observed * lam - w / self.memory,
+                          observed * lam ** self.params.gate_power)
 
     def rates(self, lam, sig2, sq_err, z, cue, observed=1):
         """Rates of the HMM filter (evidence only where ``observed``), of the variances and
