@@ -122,3 +122,28 @@ def test_alternating_reports_the_outcome_before_and_after_the_blocks(tmp_path):
         detail = st[f"outcome_detail_{when}"]
         assert st[f"outcome_{when}"] == detail["outcome"] in OUTCOMES
         assert len(detail["winners"]) == 2 and detail["reason"]
+    assert st["half_expressed_by"] in ("blend", "own module", "one module")
+    assert len(st["half_end_lambda"]) == 2
+    for key, ratio in st["retention_ratio"].items():
+        assert ratio == st["validation_after"][key] / st["validation_before"][key]
+
+
+@pytest.mark.slow
+def test_alternating_gives_contextual_inference_its_pool(tmp_path):
+    from symmotor.reproduce import sections  # noqa: F401  (registers the sections)
+    from symmotor.reproduce.report import run_sections
+    from symmotor.reproduce.sections.gating import POOL
+    results, _ = run_sections(["alternating"], tmp_path, quick=True,
+                              options={"strategy": "contextual"})
+    st = results["alternating"]["strategies"]["contextual"]
+    assert len(st["half_end_lambda"]) == 1 + POOL
+    assert st["half_expressed_by"] in ("blend", "own module", "one module")
+
+
+def test_intermediate_expression_names_blend_own_module_or_one():
+    from symmotor.analysis.retention import intermediate_expression
+    assert intermediate_expression([0.3, 0.7, 0.0]) == "blend"
+    assert intermediate_expression([0.2, 0.2, 0.6]) == "own module"
+    assert intermediate_expression([0.25, 0.7, 0.05]) == "one module"
+    with pytest.raises(ValueError, match="at least trained=2"):
+        intermediate_expression([1.0])

@@ -54,7 +54,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["OUTCOMES", "CONTEXT_OUTCOMES", "classify_outcome", "classify_contexts",
-           "engaged_modules", "trace"]
+           "intermediate_expression", "engaged_modules", "trace"]
 
 #: The outcomes, best first.
 OUTCOMES = ("retained", "degraded", "swapped", "merged", "blended")
@@ -222,6 +222,43 @@ def classify_contexts(lams, errors=None, references=None, level=0.9, ratio=1.25)
                       + f") with lambda >= {level}"
                       + ("" if rel is None else f" and error within {ratio}x its "
                                                 "single-module reference")}
+
+
+def intermediate_expression(lam, trained=2, low=0.3, high=0.7, own=0.5):
+    """How a field between two known contexts is expressed at the end of its block.
+
+    Parameters
+    ----------
+    lam : array-like
+        Responsibilities (the set-mean lambda at the end of the block), one per module.
+    trained : int
+        The first ``trained`` modules hold the known contexts; the others are spares.
+    low, high : float
+        A *blend*: each of the trained modules' lambda within ``[low, high]``.
+    own : float
+        A *module of its own*: a spare's lambda above ``own``.
+
+    Returns
+    -------
+    str
+        ``"blend"``, ``"own module"`` or ``"one module"`` (neither: it was learned into
+        or answered by one module).
+
+    Examples
+    --------
+    >>> intermediate_expression([0.45, 0.55]), intermediate_expression([0.1, 0.05, 0.85])
+    ('blend', 'own module')
+    >>> intermediate_expression([0.9, 0.1, 0.0])
+    'one module'
+    """
+    lam = np.asarray(lam, float).ravel()
+    if lam.size < trained or trained < 1:
+        raise ValueError(f"lam must hold at least trained={trained} entries, got {lam.size}")
+    if np.all((lam[:trained] >= low) & (lam[:trained] <= high)):
+        return "blend"
+    if lam.size > trained and float(lam[trained:].max()) > own:
+        return "own module"
+    return "one module"
 
 
 def engaged_modules(lambda_history, first_spare=1, level=0.5):

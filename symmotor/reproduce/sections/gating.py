@@ -9,7 +9,7 @@ import numpy as np
 
 from symmotor.analysis import atrest, cyclemap, retention
 from symmotor.analysis.lambdamap import lambda_fixed_point
-from symmotor.analysis.retention import classify_outcome
+from symmotor.analysis.retention import classify_outcome, intermediate_expression
 from symmotor.control import gating
 from symmotor.control.protocol import Block, Protocol
 from symmotor.control.training import train, validate
@@ -315,9 +315,11 @@ def task3_stable(ctx):
     return res
 
 
+#: The half-strength block of the alternating schedule, between the two contexts.
+HALF = ("half", 20.0, 0.5)
 #: Blocks of the alternating-context schedule: (label, field strength, cue).
 BLOCKS = (("null", 0.0, 0.0), ("curl", 40.0, 1.0), ("null", 0.0, 0.0), ("curl", 40.0, 1.0),
-          ("half", 20.0, 0.5), ("null", 0.0, 0.0))
+          HALF, ("null", 0.0, 0.0))
 
 
 @section("alternating", title="Alternating contexts after task 3", order=57,
@@ -348,7 +350,12 @@ def alternating(ctx):
             last.append(1e3 * hist["recorded"][-1][1])
         after = retention()
         outcome_after = _outcome(ctrl, refs)
+        half_end = lam_t[(BLOCKS.index(HALF) + 1) * (block_moves // 8) - 1]
         out["strategies"][name] = {"first_set_rms_mm": first, "last_set_rms_mm": last,
+                                   "half_end_lambda": half_end,
+                                   "half_expressed_by": intermediate_expression(half_end),
+                                   "retention_ratio": {k: after[k] / before[k]
+                                                       for k in before},
                                    "lambda_history": lam_t, "validation_before": before,
                                    "validation_after": after,
                                    "outcome_before": outcome_before["outcome"],
@@ -375,6 +382,10 @@ def alternating(ctx):
         for key in before:
             ctx.row(f"alternating [{name}] {key} before / after [mm]", "-",
                     f"{before[key]:.3g} / {after[key]:.3g}")
+        ctx.row(f"alternating [{name}] half-strength block: lambda at its end, expressed by",
+                "a blend (each of modules 1, 2 in [0.3, 0.7]) or a module of its own",
+                f"{[round(v, 2) for v in half_end]}: "
+                f"{out['strategies'][name]['half_expressed_by']}")
         ctx.row(f"alternating [{name}] outcome before / after the blocks", "retained",
                 f"{outcome_before['outcome']} / {outcome_after['outcome']}: "
                 f"{outcome_after['reason']}")
