@@ -111,12 +111,14 @@ class Contextual(Bayes):
     defaults = {"gate_power": 5.0}
 
     def __init__(self, params=None, concentration=10.0, engage_use=5.0, memory=100.0,
-                 protect=10.0, surprise=4.0, dof=4.0, **constants):
+                 protect=10.0, surprise=4.0, dof=60.0, **constants):
         super().__init__(params, **constants)
         for key, value in (("concentration", concentration), ("engage_use", engage_use),
                            ("memory", memory), ("protect", protect),
-                           ("surprise", surprise), ("dof", dof)):
+                           ("surprise", surprise)):
             check_positive(key, value)
+        if not float(dof) > 0:   # math.inf allowed: the Gaussian limit
+            raise ValueError(f"dof must be > 0 (math.inf: Gaussian), got {dof!r}")
         self.concentration = float(concentration)
         self.engage_use = float(engage_use)
         self.memory = float(memory)

@@ -43,7 +43,7 @@ SPARES = 3
 
 #: What the spares start from by default (``--set spare=empty|task1``;
 #: :func:`~symmotor.recipes.pool_task`).
-SPARE = "empty"
+SPARE = "task1"
 
 #: Outcome limits: a winner's mean lambda and its error against the context's reference.
 LEVEL, RATIO = 0.9, 1.25
