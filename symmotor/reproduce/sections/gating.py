@@ -28,7 +28,9 @@ NEUTRAL_TOL = 1e-2
 #: :class:`~symmotor.control.gating.Pooled`, is the section's result (``strategy``) and the
 #: one ``alternating`` and the learning-on cycle maps run beside the thesis's soft-max: of
 #: these it retains both contexts on the most seeds (README, Retention across seeds).
-TASK3_STRATEGIES = ("pooled", "consolidating", "bayes", "cued", "softmax")
+#: ``alternating`` runs contextual inference
+#: (:class:`~symmotor.control.contextual.Contextual`) beside them.
+TASK3_STRATEGIES = ("pooled", "contextual", "consolidating", "bayes", "cued", "softmax")
 
 
 def strategy_for(ctx, name):
@@ -223,7 +225,7 @@ def task3_stable(ctx):
     def run(name):  # one strategy: training, evaluation, cycle proof (no figures)
         ctrl, spec, hist, wall, rows = train_task3(ctx, name, traced)
         ev = _evaluate(ctrl, (t1, t2))
-        if proof and name in (names[0], "softmax"):
+        if proof and name in (names[0], "contextual", "softmax"):
             for key, b_c in (("context1", 0.0), ("context2", 40.0)):
                 ev["stability"][key]["cycle"] = _cycle_proof(
                     ctx, ctrl, b_c, ev["stability"][key]["lambda"])
@@ -329,7 +331,7 @@ def alternating(ctx):
     field of task 4) with learning on, from the task-3 modules of each strategy."""
     t0 = time.time()
     chosen = ctx.options.get("strategy")
-    names = [chosen] if chosen else [TASK3_STRATEGIES[0], "softmax"]
+    names = [chosen] if chosen else [TASK3_STRATEGIES[0], "contextual", "softmax"]
     block_moves = 16 if ctx.quick else 48
     out = {"blocks": [b[0] for b in BLOCKS], "block_moves": block_moves, "strategies": {}}
     refs = _references(ctx)

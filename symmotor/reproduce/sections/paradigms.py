@@ -22,8 +22,9 @@ from symmotor.reproduce.sections.tasks import _single, ik_model
 from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
 
-#: Strategies in the report's order; ``fixed`` runs one module, the others two.
-ORDER = ("fixed", "softmax", "bayes", "consolidating", "pooled", "cued")
+#: Strategies in the report's order; ``fixed`` runs one module, ``contextual`` three (a
+#: pool), the others two.
+ORDER = ("fixed", "softmax", "bayes", "consolidating", "pooled", "cued", "contextual")
 
 #: Record keys kept in the stored series.
 KEYS = ("phase", "kind", "b_c", "goal", "max_perp_mm", "early_perp_mm", "adaptation_index",
