@@ -24,10 +24,10 @@ errors do not measure the perturbation; 1 otherwise)::
 
     dlam_i  = o kappa lam_i (ebar - e_i) + q (pi_i - lam_i)       (the HMM filter)
     e_i     = (dof + 2) / 2 log(1 + sq_err_i / (dof sig2_i)) + log sig2_i  (likelihood)
-    pi_i    = (w_i + a f_i) / sum_j (w_j + a f_j)                  (the prior)
+    pi_i    = (1 - p) w_i / sum_j w_j + p f_i,   p = a / (a + sum_j r_j)   (the prior)
     f_i     = v_i prod_{j<i} (1 - v_j),   v_i = exp(-r_i / engage_use)
     dsig2_i = o lam_i (1 / tau_sigma + 1 / (r_i + 1 s)) (-sig2_i + alpha sq_err_i)
-    du_i    = o lam_i c_i,   c_i = exp(-sq_err_i / (2 surprise sig2_i))
+    du_i    = o lam_i c_i,   c_i = 1 / (1 + (sq_err_i / (2 surprise sig2_i)) ** 4)
     dw_i    = o lam_i - w_i / memory,   dr_i = o lam_i ** gate_power
     gain_i  = o lam_i ** gate_power / (1 + (1 - c_i) u_i / protect)  (learning)
 
@@ -42,19 +42,23 @@ stickiness is ``1 - q dt`` per step), ``kappa``, ``tau_sigma``, ``alpha`` =
 
 - **Recruitment.** ``v_i`` is 1 for a spare module (never the responsible one yet: ``r``
   counts responsibility sharpened by ``gate_power``, so a module that only shares a
-  context is not engaged by it) and 0 for an engaged one; ``f`` marks the first spare of the pool, the only one the prior offers for
-  a new context (mass ``a``, the ``concentration``), so spares are engaged one at a time
-  and the pool is capped by the number of modules. A spare is judged by the variance it
-  was given (10 for task 3's empty module: a broad prior predictive), so it takes the
-  responsibility only when the engaged modules explain the data worse than that.
+  context is not engaged by it) and 0 for an engaged one; ``f`` marks the first spare of
+  the pool, the only one the prior offers for a new context, with the probability ``p``
+  of a Chinese restaurant process of concentration ``a`` over the whole experience (a new
+  context becomes less probable the more has been seen), so spares are engaged one at a
+  time and the pool is capped by the number of modules; among the known contexts the
+  prior follows recent experience. A spare is judged by the variance it was given (10 for
+  task 3's empty module: a broad prior predictive), so it takes the responsibility only
+  when the engaged modules explain the data worse than that.
 - **Variances.** Each module's variance is the running mean of ``alpha sq_err`` over the
   time it was responsible, forgotten over ``tau_sigma`` (the thesis's (5.6) once
   ``r_i >> tau_sigma``): a newly engaged module's variance soon measures its own errors
   instead of keeping its prior guess.
 - **Consolidation.** A module is competent (``c_i`` near 1) where its errors are within
-  ``surprise`` times its own variance; it learns data it does not explain at a rate
+  ``surprise`` times its own variance (a steep, Hill-type threshold, so that the spread of
+  its own errors does not count as a miss); it learns data it does not explain at a rate
   divided by ``1 + u_i / protect``, so an experienced module is not rewritten by a new
-  context before the responsibilities have switched.
+  context before the responsibilities have switched, while it keeps learning its own.
 - **Channel trials.** Where ``o = 0`` there is no evidence, no learning and no update of
   the variances and experience (no state feedback, no update of the memories, as in
   COIN): lambda relaxes to ``pi`` at rate ``q``, so the most recently experienced modules
@@ -67,7 +71,7 @@ Examples
 >>> s = Contextual()
 >>> z = s.initial_state(3, use=[450.0])        # the task-1 module and two spares
 >>> [round(float(v), 3) for v in s.prior(ca.DM([0.9, 0.1, 0.0]), ca.DM(z), 0.0).nz]
-[0.908, 0.092, 0.0]
+[0.978, 0.022, 0.0]
 """
 from __future__ import annotations
 
@@ -166,10 +170,12 @@ class Contextual(Bayes):
 
     # -- the equations ----------------------------------------------------------------
     def prior(self, lam, z, cue):
-        """``pi = (w + a f) / sum(w + a f)``: recent experience, and the concentration on
-        the first spare."""
-        p = self.parts(z)[1] + self.concentration * self.newcomer(z)
-        return p / ca.sum1(p)
+        """``pi = (1 - p) w / sum(w) + p f``, ``p = a / (a + sum(r))``: recent experience
+        among the known contexts, and a new context's probability on the first spare."""
+        _, w, r = self.parts(z)
+        new = self.concentration / (self.concentration + ca.sum1(r))
+        pi = (1 - new) * w / (ca.sum1(w) + 1e-12) + new * self.newcomer(z)
+        return pi / ca.sum1(pi)
 
     def evidence(self, lam, sig2, sq_err, z):
         """``e_i``: the Student-t negative log-likelihood of each module's error (Gaussian
@@ -180,9 +186,9 @@ class Contextual(Bayes):
         return (nu + 2) / 2 * ca.log1p(sq_err / (nu * sig2)) + ca.log(sig2)
 
     def competence(self, sq_err, sig2):
-        """``c_i = exp(-sq_err_i / (2 surprise sig2_i))``: the errors against the module's
-        own noise level."""
-        return ca.exp(-sq_err / (2 * self.surprise * sig2))
+        """``c_i = 1 / (1 + (sq_err_i / (2 surprise sig2_i)) ** 4)``: the errors against
+        the module's own noise level."""
+        return 1 / (1 + (sq_err / (2 * self.surprise * sig2)) ** 4)
 
     def variance_rate(self, lam, sig2, sq_err, z):
         """The running mean of ``alpha sq_err`` over the responsible time, forgotten over
