@@ -73,7 +73,7 @@ nav:
       - Motor-adaptation paradigms: results/paradigms.md
       - Sweeps: results/sweeps.md
       - Retention across seeds: results/retention.md
-      - Three contexts: results/contexts.md
+      - A repertoire of contexts: results/contexts.md
       - Performance: results/performance.md
   - API:
       - symmotor.model: api/model.md
