@@ -274,7 +274,9 @@ def test_quick_section_contract_and_verdicts(tmp_path):
     results, _ = run_sections(["paradigms"], tmp_path, quick=True)
     res = json.loads((tmp_path / "results.json").read_text())["paradigms"]
     assert "error" not in results["paradigms"], results["paradigms"]
-    strategies = ("fixed", "softmax", "bayes", "consolidating", "pooled", "cued")
+    from symmotor.reproduce.sections.paradigms import ORDER, POOL
+    strategies = ("fixed", "softmax", "bayes", "consolidating", "pooled", "cued", "contextual")
+    assert ORDER == strategies
     for ph in pd.CRITERIA:
         assert set(res[ph]) == set(strategies)
         for name in strategies:
@@ -292,7 +294,7 @@ def test_quick_section_contract_and_verdicts(tmp_path):
             m = res["diagnostics"][name]["mechanism"][ph]
             assert {"lambda_A_start", "lambda_A_end", "weight_change",
                     "carried_by"} <= set(m)
-            n = 1 if name == "fixed" else 2
+            n = {"fixed": 1, "contextual": 1 + POOL}.get(name, 2)
             assert len(m["weight_change"]["W"]) == len(m["weight_change"]["V"]) == n
             again = pd.mechanism(m["lambda_start"], m["lambda_end"], m["index_start"],
                                  m["index_end"], m["module_index_start"],
