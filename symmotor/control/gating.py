@@ -9,7 +9,8 @@ Recipe
 ------
 1. Take a provided strategy: ``Softmax()`` (the thesis's, :data:`DEFAULT_STRATEGY`),
    ``Fixed()``, ``Bayes()``, ``Consolidating(usage_scale=200)``, ``Pooled()`` (the one
-   the ``task3_stable`` section reports), ``Cued()``, or one of the variants of
+   the ``task3_stable`` section reports), ``Cued()``, contextual inference over a pool of
+   modules (:class:`~symmotor.control.contextual.Contextual`), or one of the variants of
    :class:`Consolidating` in :mod:`symmotor.control.gating_variants` (``Shared``,
    ``Robust``, ``Calibrated``, ``Novelty``); constants are keyword arguments (fields of
    :class:`GatingParams`; unknown keywords raise ``TypeError``).
