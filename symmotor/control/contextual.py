@@ -205,23 +205,19 @@ class Contextual(Bayes):
     def rates(self, lam, sig2, sq_err, z, cue, observed=1):
         """Rates of the HMM filter (evidence only where ``observed``), of the variances and
         of the state."""
-        p = self.params
-        e = self.evidence(lam, sig2, sq_err, z)
-        dlam = (observed * p.kappa * lam * (ca.dot(lam, e) - e)
-                + p.switch_rate * (self.prior(lam, z, cue) - lam))
+        dlam = self.filter_rate(lam, self.evidence(lam, sig2, sq_err, z),
+                                self.prior(lam, z, cue), observed)
         return (dlam, observed * self.variance_rate(lam, sig2, sq_err, z),
                 self._z_rate(lam, z, sq_err, sig2, observed))
 
     def step(self, lam, sig2, sq_err, z, cue, dt, observed=1):
-        """The discrete HMM forward filter over ``dt`` (as
-        :meth:`~symmotor.control.gating.Bayes.step`, the likelihood weighted by
+        """The discrete HMM forward filter over ``dt``
+        (:meth:`~symmotor.control.gating.Bayes.filter_step`, the likelihood weighted by
         ``observed``); its first-order expansion is :meth:`rates`."""
-        p = self.params
-        e = self.evidence(lam, sig2, sq_err, z)
-        mixed = (1 - p.switch_rate * dt) * lam + p.switch_rate * dt * self.prior(lam, z, cue)
-        post = mixed * ca.exp(-observed * p.kappa * dt * (e - ca.mmin(e)))
+        lam2 = self.filter_step(lam, self.evidence(lam, sig2, sq_err, z),
+                                self.prior(lam, z, cue), dt, observed)
         dsig2 = observed * self.variance_rate(lam, sig2, sq_err, z)
-        return (post / ca.sum1(post), sig2 + dt * dsig2,
+        return (lam2, sig2 + dt * dsig2,
                 z + dt * self._z_rate(lam, z, sq_err, sig2, observed))
 
     def learning_gain(self, lam, z, sq_err, sig2, observed=1):

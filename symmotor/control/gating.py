@@ -378,24 +378,11 @@ def neg_log_likelihood(sq_err, sig2):
     return sq_err / (2 * sig2) + ca.log(sig2)
 
 
-def _bayes_rate(lam, e, prior, p):
-    """Continuous-time HMM (Wonham) filter: evidence plus switching toward ``prior``.
-
-    ``dlam_i = kappa lam_i (ebar - e_i) + q (prior_i - lam_i)`` with ``e_i`` the negative
-    log-likelihood of module i's present prediction error (:meth:`Bayes.evidence`) and
-    ``ebar = sum_j lam_j e_j``: the log-likelihood ratio is integrated over time (over
-    the movement, not the instant), and a context switch at rate q pulls the posterior
-    toward the prior. Keeps lam on the simplex.
-    """
-    ebar = ca.dot(lam, e)
-    return p.kappa * lam * (ebar - e) + p.switch_rate * (prior - lam)
-
-
 @register_strategy
 class Bayes(Strategy):
     """Competitive modules with a movement-integrated likelihood and an HMM prior.
 
-    Responsibilities follow the continuous-time HMM filter of :func:`_bayes_rate` with a
+    Responsibilities follow the continuous-time HMM filter of :meth:`filter_rate` with a
     uniform switching prior (Haruno, Wolpert and Kawato 2001, MOSAIC, with the HMM prior
     made continuous; Wonham 1964). Each forward model learns from its own error
     (competitive learning), so a module that is not responsible is not pulled toward the
@@ -425,11 +412,33 @@ class Bayes(Strategy):
         n = lam.numel()
         return ca.DM.ones(n) / n
 
+    def filter_rate(self, lam, e, prior, weight=1):
+        """Continuous-time HMM (Wonham) filter: evidence plus switching toward ``prior``.
+
+        ``dlam_i = kappa w lam_i (ebar - e_i) + q (prior_i - lam_i)`` with ``e_i`` the
+        negative log-likelihood of module i's present prediction error
+        (:meth:`evidence`), ``ebar = sum_j lam_j e_j`` and ``w`` the ``weight`` of the
+        evidence (1; 0 where the data carry none): the log-likelihood ratio is integrated
+        over time (over the movement, not the instant), and a context switch at rate q
+        pulls the posterior toward the prior. Keeps lam on the simplex.
+        """
+        p = self.params
+        return weight * p.kappa * lam * (ca.dot(lam, e) - e) + p.switch_rate * (prior - lam)
+
+    def filter_step(self, lam, e, prior, dt, weight=1):
+        """The discrete HMM forward filter over ``dt``: mix toward ``prior`` with
+        probability ``q dt``, multiply by the likelihood ``exp(-kappa w dt e_i)`` (``w``:
+        the ``weight`` of the evidence), normalise. Its first-order expansion is
+        :meth:`filter_rate`; it keeps lambda positive and on the simplex for any error."""
+        p = self.params
+        mixed = (1 - p.switch_rate * dt) * lam + p.switch_rate * dt * prior
+        post = mixed * ca.exp(-weight * p.kappa * dt * (e - ca.mmin(e)))
+        return post / ca.sum1(post)
+
     def rates(self, lam, sig2, sq_err, z, cue):
         """Rates of the HMM filter and of (5.6)."""
-        p = self.params
-        dlam = _bayes_rate(lam, self.evidence(lam, sig2, sq_err, z),
-                           self.prior(lam, z, cue), p)
+        dlam = self.filter_rate(lam, self.evidence(lam, sig2, sq_err, z),
+                                self.prior(lam, z, cue))
         return (dlam, self.variance_rate(lam, sig2, sq_err, z),
                 self._z_rate(lam, z, cue, sq_err, sig2))
 
@@ -442,15 +451,11 @@ class Bayes(Strategy):
         return 0 * z
 
     def step(self, lam, sig2, sq_err, z, cue, dt):
-        """The discrete HMM forward filter over ``dt``: mix toward the prior with
-        probability ``q dt``, multiply by the likelihood ``exp(-kappa dt e_i)``,
-        normalise. Its first-order expansion is :meth:`rates`; it keeps lambda positive
-        and on the simplex for any error."""
-        p = self.params
-        e = self.evidence(lam, sig2, sq_err, z)
-        mixed = (1 - p.switch_rate * dt) * lam + p.switch_rate * dt * self.prior(lam, z, cue)
-        post = mixed * ca.exp(-p.kappa * dt * (e - ca.mmin(e)))
-        lam2 = post / ca.sum1(post)
+        """The discrete HMM forward filter over ``dt`` (:meth:`filter_step`) and the
+        Euler step of the variances and the state. Its first-order expansion is
+        :meth:`rates`."""
+        lam2 = self.filter_step(lam, self.evidence(lam, sig2, sq_err, z),
+                                self.prior(lam, z, cue), dt)
         dsig2 = self.variance_rate(lam, sig2, sq_err, z)
         return lam2, sig2 + dt * dsig2, z + dt * self._z_rate(lam, z, cue, sq_err, sig2)
 
