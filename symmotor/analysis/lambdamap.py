@@ -166,14 +166,12 @@ class GatingTangent:
 
     >>> import numpy as np
     >>> from symmotor.analysis.lambdamap import GatingTangent
-    >>> from symmotor.control.controller import Controller
     >>> from symmotor.control.gating import Softmax
     >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import random_modules
-    >>> mods = random_modules(2, id_scale=0.0, same=True)   # two modules, one set of weights
-    >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
-    ...                   strategy=Softmax(tau_sigma=1e300),
-    ...                   move=MoveParams(duration=0.1, sim_time=0.1))
+    >>> from symmotor.recipes import random_pair
+    >>> ctrl = random_pair(Softmax(tau_sigma=1e300), sig2=[1.0, 1.0], id_scale=0.0,
+    ...                    same=True,   # two modules, one set of weights
+    ...                    move=MoveParams(duration=0.1, sim_time=0.1))
     >>> tan = GatingTangent(ctrl, k=1)
     >>> hyper = ctrl.hyper(learn=False, gate=True)
     >>> lam, sig2, z, Dlam, Dsig2, Dz = tan.reach(
@@ -355,14 +353,12 @@ def lambda_cycle_multiplier(ctrl, lam, field=None, cue=0.0, targets=None, tangen
 
     >>> import numpy as np
     >>> from symmotor.analysis import lambdamap
-    >>> from symmotor.control.controller import Controller
     >>> from symmotor.control.gating import Softmax
     >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import random_modules
-    >>> mods = random_modules(2, same=True)   # two modules, one set of weights
-    >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
-    ...                   strategy=Softmax(tau_sigma=1e300),
-    ...                   move=MoveParams(duration=0.15, sim_time=0.15))
+    >>> from symmotor.recipes import random_pair
+    >>> ctrl = random_pair(Softmax(tau_sigma=1e300), sig2=[1.0, 1.0],
+    ...                    same=True,   # two modules, one set of weights
+    ...                    move=MoveParams(duration=0.15, sim_time=0.15))
     >>> goals = [[0.0, 0.45], [0.1, 0.35]]
     >>> m = lambdamap.lambda_cycle_multiplier(ctrl, [0.5, 0.5], targets=goals)
     >>> known = (1 - ctrl.move.dt / ctrl.strategy.params.tau_lambda) ** (2 * ctrl.move.n_steps)

@@ -96,14 +96,12 @@ class GatingCycle:
 
     >>> import numpy as np
     >>> from symmotor.analysis.regimes import GatingCycle
-    >>> from symmotor.control.controller import Controller
     >>> from symmotor.control.gating import Softmax
     >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import random_modules
-    >>> mods = random_modules(2, id_scale=0.0, same=True)   # two modules, one set of weights
-    >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
-    ...                   strategy=Softmax(tau_sigma=1e300),
-    ...                   move=MoveParams(duration=0.15, sim_time=0.15))
+    >>> from symmotor.recipes import random_pair
+    >>> ctrl = random_pair(Softmax(tau_sigma=1e300), sig2=[1.0, 1.0], id_scale=0.0,
+    ...                    same=True,   # two modules, one set of weights
+    ...                    move=MoveParams(duration=0.15, sim_time=0.15))
     >>> gc = GatingCycle(ctrl, "b_c", 10.0, goals=[[0.0, 0.45], [0.1, 0.35]])
     >>> lam = gc.unpack(gc(gc.pack([0.8, 0.2], ctrl.sig2), 2.0))[0]
     >>> r = (1 - ctrl.move.dt / ctrl.strategy.params.tau_lambda) ** (2 * ctrl.move.n_steps)
@@ -627,12 +625,11 @@ def gating_regimes(ctrl, parameter="b_c", p_range=(0.0, 60.0), scale=1.0, *, fie
 
     >>> import numpy as np
     >>> from symmotor.analysis.regimes import gating_regimes
-    >>> from symmotor.control.controller import Controller
     >>> from symmotor.model.params import MoveParams
-    >>> from symmotor.recipes import random_modules
-    >>> mods = random_modules(2, id_scale=0.0, same=True)   # two modules, one set of weights
-    >>> ctrl = Controller(mods, lam=[0.5, 0.5], sig2=[1.0, 1.0],
-    ...                   move=MoveParams(duration=0.1, sim_time=0.1))
+    >>> from symmotor.recipes import random_pair
+    >>> ctrl = random_pair(sig2=[1.0, 1.0], id_scale=0.0,
+    ...                    same=True,   # two modules, one set of weights
+    ...                    move=MoveParams(duration=0.1, sim_time=0.1))
     >>> reg = gating_regimes(ctrl, "b_c", (0.0, 20.0), scale=10.0, warm=40, newton=15,
     ...                      grid=3, goals=[[0.0, 0.45]], max_points=8)
     >>> s = reg.summary
