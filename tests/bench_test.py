@@ -83,30 +83,6 @@ def test_tuned_helpers_are_bit_identical():
 
 
 @jit
-def test_kernel_refuses_a_step_that_reads_old_weights_after_the_update():
-    W, g, c = ca.MX.sym("W", 2, 3), ca.MX.sym("g", 3), ca.MX.sym("c", 2)
-    s, t = ca.MX.sym("s", 2), ca.MX.sym("t")
-    W2 = W + 0.5 * ca.mtimes(c, g.T)
-    ok = ca.Function("ok", [s, W, t, g, c], [s + ca.mtimes(W2, g), W2],
-                     ["s", "W", "t", "g", "c"], ["s_next", "W_next"])
-    k = inplace.InplaceKernel(ok, 0.1, 3)
-    assert k.weights == [(1, 1)] and k.cut.post_out == [0]
-    sv, Wv, gv, cv = np.array([1.0, 2.0]), np.arange(6.0).reshape(2, 3), np.ones(3), \
-        np.array([0.1, -0.2])
-    out = k(sv, Wv, gv, cv)
-    ref_s, ref_W = sv.copy(), Wv.copy()
-    for _ in range(3):
-        ref_W = ref_W + 0.5 * np.outer(cv, gv)
-        ref_s = ref_s + ref_W @ gv
-    np.testing.assert_allclose(out[0].ravel(), ref_s, rtol=0, atol=1e-14)
-    np.testing.assert_allclose(out[1], ref_W, rtol=0, atol=1e-14)
-    bad = ca.Function("bad", [s, W, t, g, c], [s + ca.mtimes(W, g) + ca.mtimes(W2, g), W2],
-                      ["s", "W", "t", "g", "c"], ["s_next", "W_next"])
-    with pytest.raises(ValueError, match="old value"):
-        inplace.InplaceKernel(bad, 0.1, 3)
-
-
-@jit
 def test_numpy_reference_matches_the_compiled_controller():
     res = bench.bench_controller(2, 2, moves=2, repeats=1, numpy_repeats=1, move=MOVE,
                                  other_paths=False)

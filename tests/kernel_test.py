@@ -236,23 +236,52 @@ def test_fast_kernel_with_learned_ik_net_frozen_and_zero_responsibility():
     assert not np.any(kernel.applied)
 
 
-def test_fast_kernel_of_a_small_step_matches_numpy():
+def _rank_one_step(n, reads_old=False):
+    """The smallest step with a weight updated in place: ``W' = W + 0.5 c g^T``,
+    ``s' = s + W' g`` (``reads_old``: plus ``W g``, the old weights read after the
+    update)."""
     import casadi as ca
-    import numpy as np
-    W, g, c = ca.MX.sym("W", 2, 37), ca.MX.sym("g", 37), ca.MX.sym("c", 2)
+    W, g, c = ca.MX.sym("W", 2, n), ca.MX.sym("g", n), ca.MX.sym("c", 2)
     s, t = ca.MX.sym("s", 2), ca.MX.sym("t")
     W2 = W + 0.5 * ca.mtimes(c, g.T)
-    step = ca.Function("fastok", [s, W, t, g, c], [s + ca.mtimes(W2, g), W2],
+    s2 = s + ca.mtimes(W, g) + ca.mtimes(W2, g) if reads_old else s + ca.mtimes(W2, g)
+    return ca.Function("reads_old" if reads_old else "rank_one", [s, W, t, g, c], [s2, W2],
                        ["s", "W", "t", "g", "c"], ["s_next", "W_next"])
+
+
+def _rank_one_reference(s, W, g, c, steps):
+    """:func:`_rank_one_step` over ``steps`` steps in numpy: ``(s, W)``."""
+    import numpy as np
+    s, W = s.copy(), W.copy()
+    for _ in range(steps):
+        W = W + 0.5 * np.outer(c, g)
+        s = s + W @ g
+    return s, W
+
+
+def test_kernel_refuses_a_step_that_reads_old_weights_after_the_update():
+    import numpy as np
+    k = InplaceKernel(_rank_one_step(3), 0.1, 3)
+    assert k.weights == [(1, 1)] and k.cut.post_out == [0]
+    sv, Wv, gv, cv = np.array([1.0, 2.0]), np.arange(6.0).reshape(2, 3), np.ones(3), \
+        np.array([0.1, -0.2])
+    out = k(sv, Wv, gv, cv)
+    ref_s, ref_W = _rank_one_reference(sv, Wv, gv, cv, 3)
+    np.testing.assert_allclose(out[0].ravel(), ref_s, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(out[1], ref_W, rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match="old value"):
+        InplaceKernel(_rank_one_step(3, reads_old=True), 0.1, 3)
+
+
+def test_fast_kernel_of_a_small_step_matches_numpy():
+    import numpy as np
+    step = _rank_one_step(37)
     k = InplaceKernel(step, 0.1, 4, mode="fast")
     rng = np.random.default_rng(1)
     sv, Wv, gv, cv = rng.standard_normal(2), rng.standard_normal((2, 37)), \
         rng.standard_normal(37), np.array([0.1, -0.2])
     out = k(sv, Wv, gv, cv)
-    ref_s, ref_W = sv.copy(), Wv.copy()
-    for _ in range(4):
-        ref_W = ref_W + 0.5 * np.outer(cv, gv)
-        ref_s = ref_s + ref_W @ gv
+    ref_s, ref_W = _rank_one_reference(sv, Wv, gv, cv, 4)
     np.testing.assert_allclose(out[0].ravel(), ref_s, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(out[1], ref_W, rtol=1e-14, atol=1e-14)
     assert k.applied[0] == 4
