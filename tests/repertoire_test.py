@@ -165,3 +165,8 @@ def test_contextual_with_three_modules_keeps_lambda_on_the_simplex_in_a_reach():
         np.testing.assert_allclose(r["lam"].sum(axis=1), 1.0, atol=1e-12)
     assert c.z.shape == (9,)
     assert TargetParams().n == 8   # the default targets the sections use
+
+
+def test_only_contextual_inference_recruits_among_the_registered_strategies():
+    from symmotor.control import gating
+    assert {n for n, cls in gating.STRATEGIES.items() if cls.recruits} == {"contextual"}

@@ -111,6 +111,7 @@ class Contextual(Bayes):
     """
 
     name = "contextual"
+    recruits = True
     reads_observed = True
     defaults = {"gate_power": 5.0}
 

@@ -172,6 +172,10 @@ class Strategy:
     defaults : dict
         Constants in which the strategy differs from :class:`GatingParams`'s defaults,
         used when no ``params`` are given (class attribute; empty for most).
+    recruits : bool
+        Whether the strategy engages spare modules from a pool for new contexts (class
+        attribute, False for most); the sections then start it with spare modules beside
+        the trained ones.
     reads_observed : bool
         Whether the strategy is told, per reach, if the hand's state feedback measures
         the perturbation (class attribute, False for most). When True, the controller
@@ -206,6 +210,7 @@ class Strategy:
     name = "strategy"
     fd_error = None
     defaults: dict = {}
+    recruits = False
     reads_observed = False
 
     def __init__(self, params=None, **constants):

@@ -14,7 +14,7 @@ from symmotor.control.protocol import Block, Protocol
 from symmotor.control.training import train, validate
 from symmotor.recipes import THESIS_TASKS, pool_task, single_module_reference
 from symmotor.reproduce.report import option, section
-from symmotor.reproduce.sections.gating import _references, strategy_for
+from symmotor.reproduce.sections.gating import single_module_references, strategy_for
 from symmotor.reproduce.sections.tasks import checkpoints, ik_model
 from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
@@ -89,7 +89,7 @@ def references(ctx):
     """Each context's single-module error [mm]: an empty module trained alone in it, same
     seed (task 1 for the null field, task 2 for +40, :func:`single_module_reference` for
     -40), validated there with learning frozen."""
-    t1, t2 = _references(ctx)
+    t1, t2 = single_module_references(ctx)
     ref = single_module_reference({"b_c": -40.0}, ik_model(ctx), ctx.seed, ctx.quick,
                                   checkpoint=checkpoints(ctx), progress=ctx.progress)[0]
     return {"null": t1, "curl+40": t2,

@@ -13,7 +13,6 @@ from symmotor.analysis.retention import classify_outcome, intermediate_expressio
 from symmotor.control import gating
 from symmotor.control.protocol import Block, Protocol
 from symmotor.control.training import train, validate
-from symmotor.control.contextual import Contextual
 from symmotor.recipes import pool_task, task3_controller, thesis_task
 from symmotor.reproduce.report import section
 from symmotor.reproduce.sections.tasks import (THESIS, _lambda_fig, _single, checkpoints,
@@ -51,7 +50,8 @@ CONTEXTS = (("context1", 0.0, 0.0), ("context2", 40.0, 1.0))
 
 
 #: Empty modules of task 3's start for a strategy that recruits from a pool
-#: (:class:`~symmotor.control.contextual.Contextual`): task 3's empty module and one more,
+#: (``Strategy.recruits``, e.g. :class:`~symmotor.control.contextual.Contextual`): task 3's
+#: empty module and one more,
 #: for a context that neither trained module explains (the half-strength field of
 #: ``alternating``). The other strategies start from task 3's pair.
 POOL = 2
@@ -60,9 +60,9 @@ POOL = 2
 def task3_start(ctx, name):
     """Task 3's controller for strategy ``name``: the task-1 module and task 3's empty
     module (:func:`~symmotor.recipes.task3_controller`), or :data:`POOL` empty modules for
-    contextual inference (:func:`~symmotor.recipes.pool_task`, the same first two)."""
+    a strategy that recruits (:func:`~symmotor.recipes.pool_task`, the same first two)."""
     strategy = strategy_for(ctx, name)
-    if isinstance(strategy, Contextual):
+    if strategy.recruits:
         return pool_task(ik_model(ctx), ctx.seed, ctx.quick, POOL, strategy,
                          checkpoint=checkpoints(ctx), progress=ctx.progress)
     return task3_controller(ik_model(ctx), ctx.seed, strategy, ctx.quick,
@@ -134,7 +134,7 @@ def _outcome(ctrl, references):
                             references=references)
 
 
-def _references(ctx):
+def single_module_references(ctx):
     """The seed's single-module errors [mm]: task 1's module in the null field, task 2's
     in the curl field (the yardsticks of the outcome)."""
     return (validate(_single(ctx, "task1")[0], field={"b_c": 0.0})["rms_mm"]["total"],
@@ -219,7 +219,7 @@ def task3_stable(ctx):
     unknown = [n for n in names if n not in gating.STRATEGIES]
     if unknown:
         raise ValueError(f"unknown strategy {unknown}; known: {sorted(gating.STRATEGIES)}")
-    t1, t2 = _references(ctx)
+    t1, t2 = single_module_references(ctx)
     comparison = {}
 
     def run(name):  # one strategy: training, evaluation, cycle proof (no figures)
@@ -334,7 +334,7 @@ def alternating(ctx):
     names = [chosen] if chosen else [TASK3_STRATEGIES[0], "contextual", "softmax"]
     block_moves = 16 if ctx.quick else 48
     out = {"blocks": [b[0] for b in BLOCKS], "block_moves": block_moves, "strategies": {}}
-    refs = _references(ctx)
+    refs = single_module_references(ctx)
     for name in names:
         ctrl = train_task3(ctx, name)[0]
         outcome_before = _outcome(ctrl, refs)

@@ -13,7 +13,6 @@ from matplotlib.ticker import MaxNLocator
 
 from symmotor.analysis import twostate
 from symmotor.control import paradigms as pd
-from symmotor.control.contextual import Contextual
 from symmotor.control.protocol import Block, Protocol
 from symmotor.recipes import task_controller
 from symmotor.reproduce.report import section
@@ -44,14 +43,15 @@ def _strategies(ctx):
 
 
 #: Spare modules beside the task-1 module: none for ``fixed``; two (a pool, one spare per
-#: new context, A and B) for contextual inference, which recruits; one for the others.
+#: new context, A and B) for a strategy that recruits (``Strategy.recruits``); one for the
+#: others.
 POOL = 2
 
 
 def _spares(strategy):
     if strategy.name == "fixed":
         return 0
-    return POOL if isinstance(strategy, Contextual) else 1
+    return POOL if strategy.recruits else 1
 
 
 def _factory(ctx, name, c1):
