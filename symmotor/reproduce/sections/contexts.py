@@ -167,7 +167,8 @@ def figure(blocks, lam, control, title):
 @section("three_contexts", title="Three contexts in a non-periodic order, a pool of modules",
          order=58, options=("strategy", "gating.*", "spares", "spare"), after=("task1", "task2"))
 def three_contexts(ctx):
-    """Task 1's module and ``--set spares=N`` empty modules (3) meet blocks of the null
+    """Task 1's module and ``--set spares=N`` spare modules (3; copies of task 1's module,
+    or empty with ``--set spare=empty``: :data:`SPARE`) meet blocks of the null
     field and the curl fields of +40 and -40 N s/m (:data:`SCHEDULE`), with each strategy
     of :data:`STRATEGIES` (or the one of ``--set strategy=NAME``); then, learning frozen,
     which module each context recruits, its error alone against the context's
@@ -180,6 +181,7 @@ def three_contexts(ctx):
     if unknown:
         raise ValueError(f"unknown strategy {unknown}; known: {sorted(gating.STRATEGIES)}")
     spares = int(ctx.options.get("spares", SPARES))
+    spare = ctx.options.get("spare", SPARE)
     blocks = schedule(ctx)
     refs = references(ctx)
 
@@ -187,7 +189,7 @@ def three_contexts(ctx):
         w0 = time.time()
         ctrl = pool_task(ik_model(ctx), ctx.seed, ctx.quick, spares, strategy_for(ctx, name),
                          checkpoint=checkpoints(ctx), progress=ctx.progress,
-                         spare=ctx.options.get("spare", SPARE))
+                         spare=spare)
         control = ctrl.replace()
         lam, first, last, sim = _train(ctrl, _protocol(ctx, blocks), ctx)
         contexts, detail = evaluate(ctrl, refs)
@@ -242,8 +244,8 @@ def three_contexts(ctx):
                 f"({', '.join(f'{p:.2f}' for p in res['control_peak_lambda'])})")
         ctx.row(f"three_contexts [{name}] outcome", "retained",
                 f"{res['outcome']}: {res['outcome_detail']['reason']}")
-    ctx.note("Protocol: task 1's module (null field) and " + str(spares) + " empty modules "
-             "(sigma^2 = 10), lambda(0) = [0.9, 0.1, 0, ...], meet blocks of "
+    ctx.note("Protocol: task 1's module (null field) and " + str(spares) + " spare modules "
+             f"({'empty' if spare == 'empty' else 'copies of it'}, sigma^2 = 10), lambda(0) = [0.9, 0.1, 0, ...], meet blocks of "
              + ", ".join(f"{c} ({n})" for _, c, _, n in blocks)
              + " reaches (curl gains 0, +40, -40 N s/m), learning and gating on, no cue. A "
              "field's first exposure is as long as task 3 (an empty module learns it); "
