@@ -374,7 +374,7 @@ def two_module_task(ik, lam0, seed=0, quick=False, second_from_task2=False,
 
 
 def task3_controller(ik, seed=0, strategy="softmax", quick=False, checkpoint=None,
-                     progress=None):
+                     progress=None, id_velocity="measured"):
     """Task 3's start (section 7.5.2): the task-1 module and an empty module of variance
     10, lambda(0) = [.9, .1], gated by ``strategy`` (:func:`two_module_task`).
 
@@ -395,6 +395,8 @@ def task3_controller(ik, seed=0, strategy="softmax", quick=False, checkpoint=Non
         The checkpoint folder of task 1 (trained there once, then loaded).
     progress : callable, optional
         Progress callback of :func:`~symmotor.control.training.train`.
+    id_velocity : {"measured", "desired"}
+        The inverse nets' velocity input (:func:`task_params`), of task 1 and of the pair.
 
     Returns
     -------
@@ -416,7 +418,7 @@ def task3_controller(ik, seed=0, strategy="softmax", quick=False, checkpoint=Non
     1
     """
     return two_module_task(ik, [0.9, 0.1], seed, quick, False, strategy, checkpoint,
-                           progress)
+                           progress, id_velocity)
 
 
 def home_loop_limit(b_c=0.0, id_nodes=3):
@@ -600,7 +602,7 @@ def single_module_reference(field, ik, seed=0, quick=False, checkpoint=None, pro
 
 
 def pool_task(ik, seed=0, quick=False, spares=3, strategy="contextual", checkpoint=None,
-              progress=None, lam0=None, spare="empty"):
+              progress=None, lam0=None, spare="empty", id_velocity="measured"):
     """A pool of modules: task 1's module beside ``spares`` spare ones, to meet several new
     contexts.
 
@@ -634,6 +636,8 @@ def pool_task(ik, seed=0, quick=False, spares=3, strategy="contextual", checkpoi
         of task 3's empty module).
     spare : {"empty", "task1"}
         What the spare modules start from.
+    id_velocity : {"measured", "desired"}
+        The inverse nets' velocity input (:func:`task_params`), of task 1 and of the pool.
 
     Returns
     -------
@@ -676,10 +680,11 @@ def pool_task(ik, seed=0, quick=False, spares=3, strategy="contextual", checkpoi
         if not (np.all(np.isfinite(lam)) and np.all(lam >= 0) and abs(lam.sum() - 1) <= 1e-9):
             raise ValueError(f"pool_task: lam0 must lie on the simplex (entries >= 0, sum 1), "
                              f"got {lam0!r}")
-    m1, s1, use = _task1_start(ik, seed, quick, checkpoint, progress)
+    m1, s1, use = _task1_start(ik, seed, quick, checkpoint, progress, id_velocity)
     strategy = get_strategy(strategy)
     mods = [m1] + [empty_module(*sizes(quick)) if spare == "empty" else copy.deepcopy(m1)
                    for _ in range(n - 1)]
-    ctrl = task_controller(mods, ik, lam.tolist(), [s1] + [10.0] * (n - 1), strategy)
+    ctrl = task_controller(mods, ik, lam.tolist(), [s1] + [10.0] * (n - 1), strategy,
+                           params=task_params(id_velocity=id_velocity))
     ctrl.z = strategy.initial_state(n, use=[use])
     return ctrl

@@ -390,7 +390,9 @@ def validate(ctrl: Controller, block: Block | None = None, *, field=None, target
     -------
     dict
         ``rms_mm`` {total, x, y}; ``fd_rms_acc`` {x, y}: RMS of the blended forward
-        estimate's error [m/s^2]; ``lambda_mean``; the paths ``x``, ``xd``.
+        estimate's error [m/s^2]; ``lambda_mean``; the paths ``x``, ``xd``; ``moves``,
+        the per-step records of each reach (as :meth:`Controller.run_move
+        <symmotor.control.controller.Controller.run_move>` returns them).
     """
     if block is None:
         block = Block("validation", reaches=1, field=field or {},
@@ -421,4 +423,4 @@ def validate(ctrl: Controller, block: Block | None = None, *, field=None, target
     lam_mean = np.mean(np.concatenate([r["lam"] for r in runs]), axis=0)
     return {"rms_mm": {"total": 1e3 * tot, "x": float(1e3 * ax[0]), "y": float(1e3 * ax[1])},
             "fd_rms_acc": {"x": float(fd_ax[0]), "y": float(fd_ax[1])},
-            "lambda_mean": lam_mean.tolist(), "x": x, "xd": xd}
+            "lambda_mean": lam_mean.tolist(), "x": x, "xd": xd, "moves": runs}

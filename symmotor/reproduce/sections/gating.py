@@ -8,6 +8,7 @@ from dataclasses import asdict, fields
 import numpy as np
 
 from symmotor.analysis import atrest, cyclemap, retention
+from symmotor.analysis.evidence import context_evidence
 from symmotor.analysis.lambdamap import lambda_fixed_point
 from symmotor.analysis.retention import classify_outcome, intermediate_expression
 from symmotor.control import gating
@@ -16,7 +17,7 @@ from symmotor.control.training import train, validate
 from symmotor.recipes import pool_task, task3_controller, thesis_task
 from symmotor.reproduce.report import section
 from symmotor.reproduce.sections.tasks import (THESIS, _lambda_fig, _single, checkpoints,
-                                               ik_model)
+                                               id_velocity, ik_model)
 from symmotor.util.parallel import thread_map
 from symmotor.util.plotting import plt
 
@@ -64,9 +65,11 @@ def task3_start(ctx, name):
     strategy = strategy_for(ctx, name)
     if strategy.recruits:
         return pool_task(ik_model(ctx), ctx.seed, ctx.quick, POOL, strategy,
-                         checkpoint=checkpoints(ctx), progress=ctx.progress)
+                         checkpoint=checkpoints(ctx), progress=ctx.progress,
+                         id_velocity=id_velocity(ctx))
     return task3_controller(ik_model(ctx), ctx.seed, strategy, ctx.quick,
-                            checkpoint=checkpoints(ctx), progress=ctx.progress)
+                            checkpoint=checkpoints(ctx), progress=ctx.progress,
+                            id_velocity=id_velocity(ctx))
 
 
 def train_task3(ctx, name, traced=False):
@@ -201,7 +204,8 @@ def trace_figure(rows, references, title):
 
 
 @section("task3_stable", title="Task 3 with gating that retains two behaviours", order=56,
-         options=("strategy", "gating.*", "cycle_proof", "trace"), after=("task1", "task2"))
+         options=("strategy", "gating.*", "cycle_proof", "trace", "id_velocity"),
+         after=("task1", "task2"))
 def task3_stable(ctx):
     """Task 3 (task-1 module + empty module, curl field) with each gating strategy of
     :data:`TASK3_STRATEGIES` (or the one of ``--set strategy=NAME``); the first is the
@@ -225,6 +229,8 @@ def task3_stable(ctx):
     def run(name):  # one strategy: training, evaluation, cycle proof (no figures)
         ctrl, spec, hist, wall, rows = train_task3(ctx, name, traced)
         ev = _evaluate(ctrl, (t1, t2))
+        ev["evidence"] = context_evidence(ctrl, {k: {"b_c": b} for k, b, _ in CONTEXTS},
+                                          drivers=(0, 1)).to_dict()
         if proof and name in (names[0], "contextual", "softmax"):
             for key, b_c in (("context1", 0.0), ("context2", 40.0)):
                 ev["stability"][key]["cycle"] = _cycle_proof(
@@ -279,6 +285,11 @@ def task3_stable(ctx):
                 ctx.row(f"task3_stable [{name}] {key} |mu| of the (lambda, sigma^2) block",
                         "-", ", ".join(f"{abs(complex(*m)):.4g}"
                                        for m in cy["gating_block_multipliers"]))
+        fav = [[ev["evidence"][k][f"module_{d}"]["favoured"] for d in (1, 2)]
+               for k in ("context1", "context2")]
+        ctx.row(f"task3_stable [{name}] module favoured by the forward models' likelihood "
+                "in context 1 / 2, module 1 or 2 driving alone", "1, 1 / 2, 2",
+                f"{fav[0][0]}, {fav[0][1]} / {fav[1][0]}, {fav[1][1]}")
         ctx.row(f"task3_stable [{name}] outcome", "retained",
                 f"{ev['outcome']}: {ev['outcome_detail']['reason']}")
         ctx.row(f"task3_stable [{name}] verdict (outcome; stability beside it)", "-",

@@ -1,0 +1,163 @@
+"""Context evidence: how well each module's forward model tells the contexts apart.
+
+A gating strategy can only express the right module where the modules' forward models
+predict differently: the evidence for module ``i`` is its squared prediction error of the
+hand acceleration, ``sq_err_i = |xdd - V_i g(x, xdot, u)|^2``, read through the
+strategy's likelihood with the module's variance. :func:`context_evidence` measures it
+directly: in each context (a field), with each module driving alone (learning and gating
+frozen, one reach to every target), it records every module's mean squared error and
+mean negative log-likelihood, and which module the likelihood favours.
+
+Recipe
+------
+1. Train a controller with several modules (e.g. :func:`symmotor.recipes.pool_task` and
+   task 3).
+2. ``ev = context_evidence(ctrl, {"null": {"b_c": 0.0}, "curl": {"b_c": 40.0}})``.
+3. ``ev.favoured`` gives, per context and driver, the module the likelihood prefers;
+   ``ev.margin("null", 0)`` how far module 1 is ahead of the best other module in the
+   null field (nats per second of evidence at ``kappa = 1``; negative: behind).
+
+Examples
+--------
+>>> import numpy as np
+>>> from symmotor import recipes
+>>> ctrl = recipes.random_pair(seed=0, strategy="bayes")
+>>> ev = context_evidence(ctrl, {"null": {"b_c": 0.0}}, targets=[[0.0, 0.45]])
+>>> ev.sq_err.shape, ev.favoured.shape        # (contexts, drivers, modules)
+((1, 2, 2), (1, 2))
+>>> bool(np.all(ev.sq_err > 0))
+True
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from symmotor.control.gating import neg_log_likelihood
+from symmotor.control.training import validate
+
+__all__ = ["ContextEvidence", "context_evidence"]
+
+
+@dataclass(frozen=True)
+class ContextEvidence:
+    """What :func:`context_evidence` measured.
+
+    Attributes
+    ----------
+    contexts : tuple of str
+        Context names, in the order of the first axis.
+    drivers : tuple of int
+        The module (0-based) driving the arm alone, in the order of the second axis.
+    sq_err : ndarray (contexts, drivers, modules)
+        Each module's mean squared forward-model error [m^2/s^4].
+    nll : ndarray (contexts, drivers, modules)
+        Each module's mean negative log-likelihood of those errors (the strategy's
+        ``evidence`` at the controller's variances and state; the Gaussian
+        :func:`~symmotor.control.gating.neg_log_likelihood` for a strategy without one).
+    sig2 : ndarray (modules,)
+        The variances used.
+    """
+
+    contexts: tuple
+    drivers: tuple
+    sq_err: np.ndarray
+    nll: np.ndarray
+    sig2: np.ndarray
+
+    @property
+    def favoured(self):
+        """``(contexts, drivers)``: the module of least mean negative log-likelihood."""
+        return np.argmin(self.nll, axis=-1)
+
+    def margin(self, context, module, driver=None):
+        """The mean log-likelihood by which ``module`` beats the best other module in
+        ``context`` (negative: another module is favoured), per driver, or for one
+        ``driver``."""
+        c = self.contexts.index(context)
+        others = np.delete(self.nll[c], module, axis=-1).min(axis=-1)
+        m = others - self.nll[c, :, module]
+        return m if driver is None else float(m[self.drivers.index(driver)])
+
+    def to_dict(self):
+        """JSON-ready: per context and driver (1-based ``module_K``) the errors, the
+        negative log-likelihoods and the favoured module (1-based)."""
+        return {c: {f"module_{d + 1}": {"sq_err": self.sq_err[i, j].tolist(),
+                                        "nll": self.nll[i, j].tolist(),
+                                        "favoured": int(self.favoured[i, j]) + 1}
+                    for j, d in enumerate(self.drivers)}
+                for i, c in enumerate(self.contexts)} | {"sig2": self.sig2.tolist()}
+
+
+def _likelihood(strategy, n):
+    """``e(lam, sig2, sq_err, z)`` of ``strategy`` as a CasADi function."""
+    lam, sig2, sq = (ca.SX.sym(k, n) for k in ("lam", "sig2", "sq"))
+    z = ca.SX.sym("z", strategy.n_state(n))
+    ev = getattr(strategy, "evidence", None)
+    e = ev(lam, sig2, sq, z) if ev is not None else neg_log_likelihood(sq, sig2)
+    return ca.Function("e", [lam, sig2, sq, z], [e])
+
+
+def context_evidence(ctrl, contexts, drivers=None, targets=None):
+    """Each module's forward-model evidence in each context, with each driver alone.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        Left unchanged (weights, state and the nets' domain statistics).
+    contexts : mapping
+        Context name -> field parameter values (``{"b_c": 40.0}``).
+    drivers : sequence of int, optional
+        Modules (0-based) that drive the arm alone (default: every module).
+    targets : optional
+        As in :func:`~symmotor.control.training.validate` (8 centre-out targets by
+        default).
+
+    Returns
+    -------
+    ContextEvidence
+
+    Raises
+    ------
+    ValueError
+        For no contexts, or a driver that is not a module index.
+    """
+    names = tuple(contexts)
+    if not names:
+        raise ValueError("context_evidence: give at least one context")
+    drivers = tuple(range(ctrl.n)) if drivers is None else tuple(int(d) for d in drivers)
+    bad = [d for d in drivers if not 0 <= d < ctrl.n]
+    if bad or not drivers:
+        raise ValueError(f"context_evidence: drivers must be module indices in "
+                         f"[0, {ctrl.n - 1}], got {list(drivers)}")
+    e_of = _likelihood(ctrl.strategy, ctrl.n)
+    sig2, z = np.asarray(ctrl.sig2, float), np.asarray(ctrl.z, float)
+    sq = np.zeros((len(names), len(drivers), ctrl.n))
+    nll = np.zeros_like(sq)
+    for i, name in enumerate(names):
+        for j, d in enumerate(drivers):
+            moves = validate(ctrl, field=dict(contexts[name]), targets=targets,
+                             only=d)["moves"]
+            fin = np.vstack([np.hstack([r["x"], r["xdot"], r["u"]]) for r in moves])
+            xdd = np.vstack([r["xdd"] for r in moves])
+            per_step = np.stack([_prediction_sq_err(m.fd, fin, xdd) for m in ctrl.modules],
+                                axis=1)
+            lam = np.eye(ctrl.n)[d]
+            e = e_of.map(len(per_step))(np.tile(lam[:, None], len(per_step)),
+                                        np.tile(sig2[:, None], len(per_step)), per_step.T,
+                                        np.tile(z[:, None], len(per_step)))
+            sq[i, j] = per_step.mean(axis=0)
+            nll[i, j] = np.asarray(e).mean(axis=1)
+    return ContextEvidence(names, drivers, sq, nll, sig2)
+
+
+def _prediction_sq_err(net, inputs, xdd):
+    """``|xdd - net(inputs)|^2`` per row, leaving the net's domain counts as they were."""
+    stats = copy.deepcopy(net.stats)
+    try:
+        return np.sum((xdd - net.predict(inputs)) ** 2, axis=1)
+    finally:
+        net.stats = stats
