@@ -4,9 +4,12 @@
 Reads the finished jobs of one or more sweep folders (``OUT/jobs/*/results.json`` with
 their ``job.json``: seed and grid point) and prints, per section and strategy, the count of
 seeds meeting each target with its 95 % Wilson interval, separately for the seeds on which
-constants were chosen (``--chosen``, default 0-19) and the held-out ones:
+constants were chosen (``--chosen``, default 0-19) and the held-out ones (a grid axis
+other than the strategy, e.g. ``id_velocity``, is named beside the strategy):
 
-- ``task3_stable``: outcome ``retained``; the largest lambda cycle-map multiplier;
+- ``task3_stable``: outcome ``retained``; the largest lambda cycle-map multiplier; where
+  the job reports it, whether the forward models' likelihood favours each context's own
+  module with module 1 or 2 driving, and whether task 1's module has sigma^2 <= 0.5;
 - ``alternating``: outcome ``retained`` after the blocks; the half-strength block
   expressed as a blend or by a module of its own; both retention ratios <= 1.25;
 - ``three_contexts``: outcome ``retained``; exactly one module engaged per new context
@@ -53,7 +56,14 @@ def _jobs(folders):
 def _task3(r, s):
     st = r["comparison"][s]
     mu = max(abs(v["multiplier"]) for v in st["stability"].values())
-    return {"retained": st["outcome"] == "retained", "max_multiplier": mu}
+    out = {"retained": st["outcome"] == "retained", "max_multiplier": mu}
+    ev = st.get("evidence")
+    if ev:   # which module the forward models' likelihood favours, modules 1 / 2 driving
+        for c, own in (("context1", 1), ("context2", 2)):
+            out[f"{c}_favours_module_{own}"] = all(
+                ev[c][f"module_{d}"]["favoured"] == own for d in (1, 2))
+        out["task1_module_sigma2_le_0.5"] = ev["sig2"][0] <= 0.5
+    return out
 
 
 def _alternating(r, s):
@@ -98,9 +108,12 @@ def tally(folders, chosen):
             r = res[sec]
             names = (r.get("comparison") or r.get("strategies") or {})
             names = names if isinstance(names, (dict, list)) else {}
+            other = ", ".join(f"{k}={v}" for k, v in sorted(job.get("point", {}).items())
+                              if k != "strategy")
             for s in names:
+                label = f"{s} ({other})" if other else s
                 for k, v in read(r, s).items():
-                    (out.setdefault(sec, {}).setdefault(s, {}).setdefault(group, {})
+                    (out.setdefault(sec, {}).setdefault(label, {}).setdefault(group, {})
                      .setdefault(k, []).append((job["seed"], v)))
     return out
 

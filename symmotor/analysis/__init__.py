@@ -1,6 +1,7 @@
 """Stability analysis: equilibria, spectra, Lyapunov certificates, cycle maps, the
 lambda map, gating regimes, rest-point maps, the learning-loop boundary, continuation and
-bifurcations, the stability of a reach, outcomes of two-context runs, the two-state model.
+bifurcations, the stability of a reach, outcomes of two-context runs, the context evidence
+of the forward models, the two-state model.
 
 The names imported here are the entry points of the analyses. Result types (e.g.
 :class:`~symmotor.analysis.stability.spectrum.EigenReport`), constants and names that
@@ -32,6 +33,7 @@ from symmotor.analysis.simplified import (SimplifiedParams, SimplifiedSystem,
                                           equilibrium_responsibility, thesis_eigenvalues)
 from symmotor.analysis.diagnostics import forward_jacobian_check
 from symmotor.analysis.retention import classify_outcome
+from symmotor.analysis.evidence import context_evidence
 from symmotor.analysis.reach import ReachMonitor, reach_stability
 
 __all__ = [
@@ -58,5 +60,6 @@ __all__ = [
     # simplified, diagnostics, retention, reach
     "SimplifiedParams", "SimplifiedSystem", "thesis_eigenvalues",
     "equilibrium_responsibility", "forward_jacobian_check", "classify_outcome",
+    "context_evidence",
     "reach_stability", "ReachMonitor",
 ]

@@ -16,6 +16,9 @@ Recipe
 3. ``ev.favoured`` gives, per context and driver, the module the likelihood prefers;
    ``ev.margin("null", 0)`` how far module 1 is ahead of the best other module in the
    null field (nats per second of evidence at ``kappa = 1``; negative: behind).
+4. ``command_sensitivity(ctrl)`` says why: a forward model tells a field from another only
+   through the command's effect, and this compares each forward model's derivative of the
+   predicted acceleration with respect to the command with the plant's (exact, by AD).
 
 Examples
 --------
@@ -38,8 +41,10 @@ import numpy as np
 
 from symmotor.control.gating import neg_log_likelihood
 from symmotor.control.training import validate
+from symmotor.model import arm as arm_mod
 
-__all__ = ["ContextEvidence", "context_evidence"]
+__all__ = ["ContextEvidence", "context_evidence", "CommandSensitivity",
+           "command_sensitivity"]
 
 
 @dataclass(frozen=True)
@@ -161,3 +166,89 @@ def _prediction_sq_err(net, inputs, xdd):
         return np.sum((xdd - net.predict(inputs)) ** 2, axis=1)
     finally:
         net.stats = stats
+
+
+@dataclass(frozen=True)
+class CommandSensitivity:
+    """What :func:`command_sensitivity` measured, per module and sampled step.
+
+    Attributes
+    ----------
+    relative_error : ndarray (modules, samples)
+        ``|J_fd - J_plant|_F / |J_plant|_F``: 0 for a forward model that has learned the
+        command's effect, 1 for one that ignores the command.
+    gain : ndarray (modules, samples)
+        ``|J_fd|_F / |J_plant|_F``.
+    """
+
+    relative_error: np.ndarray
+    gain: np.ndarray
+
+    def median(self):
+        """Per module (1-based ``module_K``): the medians over the samples."""
+        return {f"module_{i + 1}": {"relative_error": float(np.median(e)),
+                                    "gain": float(np.median(g))}
+                for i, (e, g) in enumerate(zip(self.relative_error, self.gain))}
+
+
+def command_sensitivity(ctrl, field=None, targets=None, driver=None, every=10):
+    """Each forward model's sensitivity to the command against the plant's, along reaches.
+
+    The forward models predict the hand acceleration from ``(x, xdot, u)``, ``u`` the
+    equilibrium-point command. A field changes the acceleration that a command produces,
+    so a forward model can only tell fields apart if it has learned how the acceleration
+    depends on ``u``. Along the validation reaches (learning frozen), at every ``every``-th
+    step, this compares ``J_fd = d(net output)/du`` with the plant's ``J_plant =
+    d(xdd)/du = J H^-1 K`` (the field's force does not depend on ``u``), both by CasADi
+    AD of the equations the controller integrates.
+
+    Parameters
+    ----------
+    ctrl : Controller
+        Left unchanged.
+    field : dict, optional
+        Field parameter values of the reaches (the null field by default).
+    targets : optional
+        As in :func:`~symmotor.control.training.validate`.
+    driver : int, optional
+        Drive with this module alone (default: the controller's responsibilities, frozen).
+    every : int
+        Sampling stride over the steps (>= 1).
+
+    Returns
+    -------
+    CommandSensitivity
+
+    Examples
+    --------
+    An empty forward model ignores the command: relative error 1, gain 0.
+
+    >>> from symmotor import recipes
+    >>> ctrl = recipes.random_pair(seed=0)
+    >>> ctrl.modules[1].fd.W[:] = 0.0
+    >>> cs = command_sensitivity(ctrl, targets=[[0.0, 0.45]], every=40)
+    >>> cs.median()["module_2"]
+    {'relative_error': 1.0, 'gain': 0.0}
+    """
+    if isinstance(every, bool) or int(every) != every or every < 1:
+        raise ValueError(f"command_sensitivity: every must be an integer >= 1, got {every!r}")
+    p = ctrl.arm_params
+    q, dq, u = (ca.SX.sym(k, 2) for k in ("q", "dq", "u"))
+    xdd = arm_mod.hand_accel(q, dq, arm_mod.accel(q, dq, u, ca.DM.zeros(2), p), p)
+    plant_j = ca.Function("J_plant", [q, dq, u], [ca.jacobian(xdd, u)])
+    x, xdot = ca.SX.sym("x", 2), ca.SX.sym("xdot", 2)
+    nets = [m.fd for m in ctrl.modules]
+    net_j = [ca.Function("J_fd", [x, xdot, u], [ca.jacobian(
+        net.output(ca.vertcat(x, xdot, u), ca.DM(net.W)), u)]) for net in nets]
+    moves = validate(ctrl, field=field, targets=targets, only=driver)["moves"]
+    rel, gain = [[] for _ in nets], [[] for _ in nets]
+    for r in moves:
+        for k in range(0, len(r["x"]), int(every)):
+            qk = arm_mod.ik(ca.DM(r["x"][k]), p)
+            dqk = ca.solve(arm_mod.jacobian(qk, p), ca.DM(r["xdot"][k]))
+            jp = np.asarray(plant_j(qk, dqk, r["u"][k]))
+            for i, f in enumerate(net_j):
+                jf = np.asarray(f(r["x"][k], r["xdot"][k], r["u"][k]))
+                rel[i].append(np.linalg.norm(jf - jp) / np.linalg.norm(jp))
+                gain[i].append(np.linalg.norm(jf) / np.linalg.norm(jp))
+    return CommandSensitivity(np.asarray(rel), np.asarray(gain))

@@ -211,7 +211,9 @@ def task3_stable(ctx):
     :data:`TASK3_STRATEGIES` (or the one of ``--set strategy=NAME``); the first is the
     reported one.
 
-    ``--set cycle_proof=off`` skips the learning-on cycle maps (the costliest part; for
+    ``--set id_velocity=desired`` feeds the inverse nets the desired velocity (tasks 1
+    and 3; :attr:`ControllerParams.id_velocity
+    <symmotor.control.controller.ControllerParams>`). ``--set cycle_proof=off`` skips the learning-on cycle maps (the costliest part; for
     sweeps that run them on a subset of seeds). ``--set trace=on`` records every set of
     training (lambda, sigma^2, z, weight changes, each module's errors alone in each
     context: ``comparison.<strategy>.trace``) and draws it."""
@@ -323,8 +325,11 @@ def task3_stable(ctx):
              "the most active modes (largest |mu - 1|, Arnoldi on monodromy-vector "
              "products) and the whole (lambda, sigma^2) block; weight "
              "directions the reaches do not excite keep |mu| = 1 (neutral: the networks "
-             "are over-parameterised). Context cue (cued strategy only): 0 without field, "
-             "1 in the curl field.")
+             "are over-parameterised). Evidence (every strategy): each module's forward-model "
+             "error and likelihood in each context with module 1 or 2 driving alone "
+             "(symmotor.analysis.evidence.context_evidence), and the module the likelihood "
+             "favours: a strategy can only express the module its evidence favours. "
+             "Context cue (cued strategy only): 0 without field, 1 in the curl field.")
     return res
 
 
