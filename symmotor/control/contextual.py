@@ -70,8 +70,8 @@ Examples
 >>> import casadi as ca
 >>> s = Contextual()
 >>> z = s.initial_state(3, use=[450.0])        # the task-1 module and two spares
->>> [round(float(v), 3) for v in s.prior(ca.DM([0.9, 0.1, 0.0]), ca.DM(z), 0.0).nz]
-[0.978, 0.022, 0.0]
+>>> [round(float(v), 5) for v in s.prior(ca.DM([0.9, 0.1, 0.0]), ca.DM(z), 0.0).nz]
+[0.99978, 0.00022, 0.0]
 """
 from __future__ import annotations
 
@@ -115,7 +115,7 @@ class Contextual(Bayes):
     reads_observed = True
     defaults = {"gate_power": 5.0}
 
-    def __init__(self, params=None, concentration=10.0, engage_use=5.0, memory=100.0,
+    def __init__(self, params=None, concentration=0.1, engage_use=5.0, memory=300.0,
                  protect=10.0, surprise=4.0, dof=60.0, **constants):
         super().__init__(params, **constants)
         for key, value in (("concentration", concentration), ("engage_use", engage_use),
