@@ -33,7 +33,7 @@ from symmotor.analysis.simplified import (SimplifiedParams, SimplifiedSystem,
                                           equilibrium_responsibility, thesis_eigenvalues)
 from symmotor.analysis.diagnostics import forward_jacobian_check
 from symmotor.analysis.retention import classify_outcome
-from symmotor.analysis.evidence import context_evidence
+from symmotor.analysis.evidence import command_sensitivity, context_evidence
 from symmotor.analysis.reach import ReachMonitor, reach_stability
 
 __all__ = [
@@ -60,6 +60,6 @@ __all__ = [
     # simplified, diagnostics, retention, reach
     "SimplifiedParams", "SimplifiedSystem", "thesis_eigenvalues",
     "equilibrium_responsibility", "forward_jacobian_check", "classify_outcome",
-    "context_evidence",
+    "context_evidence", "command_sensitivity",
     "reach_stability", "ReachMonitor",
 ]
