@@ -44,7 +44,7 @@ from symmotor.control.training import validate
 from symmotor.model import arm as arm_mod
 
 __all__ = ["ContextEvidence", "context_evidence", "CommandSensitivity",
-           "command_sensitivity"]
+           "command_sensitivity", "plant_acceleration"]
 
 
 @dataclass(frozen=True)
@@ -191,6 +191,25 @@ class CommandSensitivity:
                 for i, (e, g) in enumerate(zip(self.relative_error, self.gain))}
 
 
+def plant_acceleration(arm_params):
+    """``xdd(q, dq, u)``: the arm's hand acceleration under the equilibrium-point command
+    ``u`` in the null field ((4.11) and (4.3), the equations the controller integrates),
+    as a CasADi function.
+
+    Examples
+    --------
+    >>> from symmotor.model.params import ArmParams
+    >>> f = plant_acceleration(ArmParams())
+    >>> q = [0.5, 1.5]
+    >>> [round(float(v), 6) for v in f(q, [0.0, 0.0], q).nz]   # at rest at its command
+    [0.0, 0.0]
+    """
+    q, dq, u = (ca.SX.sym(k, 2) for k in ("q", "dq", "u"))
+    xdd = arm_mod.hand_accel(q, dq, arm_mod.accel(q, dq, u, ca.DM.zeros(2), arm_params),
+                             arm_params)
+    return ca.Function("xdd", [q, dq, u], [xdd])
+
+
 def command_sensitivity(ctrl, field=None, targets=None, driver=None, every=10):
     """Each forward model's sensitivity to the command against the plant's, along reaches.
 
@@ -234,8 +253,8 @@ def command_sensitivity(ctrl, field=None, targets=None, driver=None, every=10):
         raise ValueError(f"command_sensitivity: every must be an integer >= 1, got {every!r}")
     p = ctrl.arm_params
     q, dq, u = (ca.SX.sym(k, 2) for k in ("q", "dq", "u"))
-    xdd = arm_mod.hand_accel(q, dq, arm_mod.accel(q, dq, u, ca.DM.zeros(2), p), p)
-    plant_j = ca.Function("J_plant", [q, dq, u], [ca.jacobian(xdd, u)])
+    plant_j = ca.Function("J_plant", [q, dq, u],
+                          [ca.jacobian(plant_acceleration(p)(q, dq, u), u)])
     x, xdot = ca.SX.sym("x", 2), ca.SX.sym("xdot", 2)
     nets = [m.fd for m in ctrl.modules]
     net_j = [ca.Function("J_fd", [x, xdot, u], [ca.jacobian(

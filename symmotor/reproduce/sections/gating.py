@@ -213,8 +213,9 @@ def task3_stable(ctx):
 
     ``--set id_velocity=desired`` feeds the inverse nets the desired velocity (tasks 1
     and 3; :attr:`ControllerParams.id_velocity
-    <symmotor.control.controller.ControllerParams>`). ``--set cycle_proof=off`` skips the learning-on cycle maps (the costliest part; for
-    sweeps that run them on a subset of seeds). ``--set trace=on`` records every set of
+    <symmotor.control.controller.ControllerParams>`). ``--set cycle_proof=off`` skips
+    the learning-on cycle maps (the costliest part; for sweeps that run them on a subset
+    of seeds). ``--set trace=on`` records every set of
     training (lambda, sigma^2, z, weight changes, each module's errors alone in each
     context: ``comparison.<strategy>.trace``) and draws it."""
     t0 = time.time()
