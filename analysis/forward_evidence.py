@@ -30,12 +30,10 @@ import json
 import sys
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from symmotor.analysis.evidence import command_sensitivity, plant_acceleration
 from symmotor.control.training import validate
-from symmotor.model import arm as arm_mod
 from symmotor.recipes import controller_ik, single_module_task
 from symmotor.reproduce.sweep import parse_seeds
 
@@ -49,11 +47,8 @@ def refit_samples(ctrl, amplitude, seed):
     Y = np.vstack([r["xdd"] for r in moves])
     if amplitude == 0:
         return X, Y
-    p, n = ctrl.arm_params, len(X)
-    x, xdot, u = (ca.SX.sym(k, 2) for k in ("x", "xdot", "u"))
-    q = arm_mod.ik(x, p)
-    dq = ca.solve(arm_mod.jacobian(q, p), xdot)
-    acc = ca.Function("acc", [x, xdot, u], [plant_acceleration(p)(q, dq, u)]).map(n)
+    n = len(X)
+    acc = plant_acceleration(ctrl.arm_params).map(n)
     rng = np.random.default_rng(seed)
     xs, ys = [X], [Y]
     for _ in range(2):

@@ -192,22 +192,26 @@ class CommandSensitivity:
 
 
 def plant_acceleration(arm_params):
-    """``xdd(q, dq, u)``: the arm's hand acceleration under the equilibrium-point command
-    ``u`` in the null field ((4.11) and (4.3), the equations the controller integrates),
-    as a CasADi function.
+    """``xdd(x, xdot, u)``: the arm's hand acceleration at hand position ``x`` and velocity
+    ``xdot`` under the equilibrium-point command ``u`` in the null field ((4.11) and
+    (4.3), the equations the controller integrates, with the joint state from the inverse
+    kinematics), as a CasADi function of the forward models' own inputs.
 
     Examples
     --------
     >>> from symmotor.model.params import ArmParams
     >>> f = plant_acceleration(ArmParams())
     >>> q = [0.5, 1.5]
-    >>> [round(float(v), 6) for v in f(q, [0.0, 0.0], q).nz]   # at rest at its command
+    >>> x = arm_mod.fk(ca.DM(q), ArmParams())
+    >>> [round(float(v), 6) for v in f(x, [0.0, 0.0], q).nz]   # at rest at its command
     [0.0, 0.0]
     """
-    q, dq, u = (ca.SX.sym(k, 2) for k in ("q", "dq", "u"))
+    x, xdot, u = (ca.SX.sym(k, 2) for k in ("x", "xdot", "u"))
+    q = arm_mod.ik(x, arm_params)
+    dq = ca.solve(arm_mod.jacobian(q, arm_params), xdot)
     xdd = arm_mod.hand_accel(q, dq, arm_mod.accel(q, dq, u, ca.DM.zeros(2), arm_params),
                              arm_params)
-    return ca.Function("xdd", [q, dq, u], [xdd])
+    return ca.Function("xdd", [x, xdot, u], [xdd])
 
 
 def command_sensitivity(ctrl, field=None, targets=None, driver=None, every=10):
@@ -251,11 +255,9 @@ def command_sensitivity(ctrl, field=None, targets=None, driver=None, every=10):
     """
     if isinstance(every, bool) or int(every) != every or every < 1:
         raise ValueError(f"command_sensitivity: every must be an integer >= 1, got {every!r}")
-    p = ctrl.arm_params
-    q, dq, u = (ca.SX.sym(k, 2) for k in ("q", "dq", "u"))
-    plant_j = ca.Function("J_plant", [q, dq, u],
-                          [ca.jacobian(plant_acceleration(p)(q, dq, u), u)])
-    x, xdot = ca.SX.sym("x", 2), ca.SX.sym("xdot", 2)
+    x, xdot, u = (ca.SX.sym(k, 2) for k in ("x", "xdot", "u"))
+    plant_j = ca.Function("J_plant", [x, xdot, u], [ca.jacobian(
+        plant_acceleration(ctrl.arm_params)(x, xdot, u), u)])
     nets = [m.fd for m in ctrl.modules]
     net_j = [ca.Function("J_fd", [x, xdot, u], [ca.jacobian(
         net.output(ca.vertcat(x, xdot, u), ca.DM(net.W)), u)]) for net in nets]
@@ -263,9 +265,7 @@ def command_sensitivity(ctrl, field=None, targets=None, driver=None, every=10):
     rel, gain = [[] for _ in nets], [[] for _ in nets]
     for r in moves:
         for k in range(0, len(r["x"]), int(every)):
-            qk = arm_mod.ik(ca.DM(r["x"][k]), p)
-            dqk = ca.solve(arm_mod.jacobian(qk, p), ca.DM(r["xdot"][k]))
-            jp = np.asarray(plant_j(qk, dqk, r["u"][k]))
+            jp = np.asarray(plant_j(r["x"][k], r["xdot"][k], r["u"][k]))
             for i, f in enumerate(net_j):
                 jf = np.asarray(f(r["x"][k], r["xdot"][k], r["u"][k]))
                 rel[i].append(np.linalg.norm(jf - jp) / np.linalg.norm(jp))
