@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from symmotor.analysis.evidence import command_sensitivity, plant_acceleration
+from symmotor.analysis.evidence import (command_sensitivity, forward_samples,
+                                        plant_acceleration)
 from symmotor.control.training import validate
 from symmotor.recipes import controller_ik, single_module_task
 from symmotor.reproduce.sweep import parse_seeds
@@ -42,9 +43,7 @@ def refit_samples(ctrl, amplitude, seed):
     """Inputs and targets of the least-squares refit: the null-field validation reaches'
     ``(x, xdot, u) -> xdd``, and for ``amplitude > 0`` two copies with ``u`` moved by
     Gaussian noise and the plant's acceleration there."""
-    moves = validate(ctrl, field={"b_c": 0.0})["moves"]
-    X = np.vstack([np.hstack([r["x"], r["xdot"], r["u"]]) for r in moves])
-    Y = np.vstack([r["xdd"] for r in moves])
+    X, Y = forward_samples(validate(ctrl, field={"b_c": 0.0})["moves"])
     if amplitude == 0:
         return X, Y
     n = len(X)

@@ -44,7 +44,16 @@ from symmotor.control.training import validate
 from symmotor.model import arm as arm_mod
 
 __all__ = ["ContextEvidence", "context_evidence", "CommandSensitivity",
-           "command_sensitivity", "plant_acceleration"]
+           "command_sensitivity", "plant_acceleration", "forward_samples"]
+
+
+def forward_samples(moves, every=1):
+    """``(inputs, xdd)`` of the forward models along reaches: rows ``(x, xdot, u)`` and the
+    hand acceleration at every ``every``-th step of each move (records of
+    :meth:`Controller.run_move <symmotor.control.controller.Controller.run_move>`, e.g.
+    ``validate(...)["moves"]``)."""
+    inputs = np.vstack([np.hstack([r["x"], r["xdot"], r["u"]])[::every] for r in moves])
+    return inputs, np.vstack([r["xdd"][::every] for r in moves])
 
 
 @dataclass(frozen=True)
@@ -144,10 +153,8 @@ def context_evidence(ctrl, contexts, drivers=None, targets=None):
     nll = np.zeros_like(sq)
     for i, name in enumerate(names):
         for j, d in enumerate(drivers):
-            moves = validate(ctrl, field=dict(contexts[name]), targets=targets,
-                             only=d)["moves"]
-            fin = np.vstack([np.hstack([r["x"], r["xdot"], r["u"]]) for r in moves])
-            xdd = np.vstack([r["xdd"] for r in moves])
+            fin, xdd = forward_samples(validate(ctrl, field=dict(contexts[name]),
+                                                targets=targets, only=d)["moves"])
             per_step = np.stack([_prediction_sq_err(m.fd, fin, xdd) for m in ctrl.modules],
                                 axis=1)
             lam = np.eye(ctrl.n)[d]
@@ -261,13 +268,16 @@ def command_sensitivity(ctrl, field=None, targets=None, driver=None, every=10):
     nets = [m.fd for m in ctrl.modules]
     net_j = [ca.Function("J_fd", [x, xdot, u], [ca.jacobian(
         net.output(ca.vertcat(x, xdot, u), ca.DM(net.W)), u)]) for net in nets]
-    moves = validate(ctrl, field=field, targets=targets, only=driver)["moves"]
-    rel, gain = [[] for _ in nets], [[] for _ in nets]
-    for r in moves:
-        for k in range(0, len(r["x"]), int(every)):
-            jp = np.asarray(plant_j(r["x"][k], r["xdot"][k], r["u"][k]))
-            for i, f in enumerate(net_j):
-                jf = np.asarray(f(r["x"][k], r["xdot"][k], r["u"][k]))
-                rel[i].append(np.linalg.norm(jf - jp) / np.linalg.norm(jp))
-                gain[i].append(np.linalg.norm(jf) / np.linalg.norm(jp))
-    return CommandSensitivity(np.asarray(rel), np.asarray(gain))
+    fin = forward_samples(validate(ctrl, field=field, targets=targets,
+                                   only=driver)["moves"], int(every))[0]
+    n = len(fin)
+
+    def per_sample(f):   # the 2x2 Jacobian at every sample: (n, 2, 2)
+        j = np.asarray(f.map(n)(fin[:, :2].T, fin[:, 2:4].T, fin[:, 4:].T))
+        return j.reshape(2, n, 2).transpose(1, 0, 2)
+    jp = per_sample(plant_j)
+    size = np.linalg.norm(jp, axis=(1, 2))
+    jf = [per_sample(f) for f in net_j]
+    return CommandSensitivity(
+        np.asarray([np.linalg.norm(j - jp, axis=(1, 2)) / size for j in jf]),
+        np.asarray([np.linalg.norm(j, axis=(1, 2)) / size for j in jf]))

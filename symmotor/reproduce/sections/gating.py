@@ -215,9 +215,9 @@ def task3_stable(ctx):
     and 3; :attr:`ControllerParams.id_velocity
     <symmotor.control.controller.ControllerParams>`). ``--set cycle_proof=off`` skips
     the learning-on cycle maps (the costliest part; for sweeps that run them on a subset
-    of seeds). ``--set trace=on`` records every set of
-    training (lambda, sigma^2, z, weight changes, each module's errors alone in each
-    context: ``comparison.<strategy>.trace``) and draws it."""
+    of seeds). ``--set trace=on`` records every set of training (lambda, sigma^2, z,
+    weight changes, each module's errors alone in each context:
+    ``comparison.<strategy>.trace``) and draws it."""
     t0 = time.time()
     proof = ctx.options.get("cycle_proof", "on") == "on"
     traced = ctx.options.get("trace", "off") == "on"
