@@ -151,6 +151,10 @@ def test_out_of_domain_inputs_are_counted_and_not_clipped():
     assert net.stats.to_dict()["fraction_outside"] == pytest.approx(2 / 3)
     net.train_pass(outside, np.zeros((2, 2)), 0.1)
     assert net.stats.outside == 4
+    before = net.stats.to_dict()   # an analysis that only reads the net counts nothing
+    np.testing.assert_allclose(net.predict(outside, record=False),
+                               _direct_activations(GRID, outside) @ net.W.T, rtol=1e-12)
+    assert net.stats.to_dict() == before
 
 
 def test_non_finite_weights_raise_naming_alpha():

@@ -33,7 +33,6 @@ True
 """
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import casadi as ca
@@ -167,12 +166,8 @@ def context_evidence(ctrl, contexts, drivers=None, targets=None):
 
 
 def _prediction_sq_err(net, inputs, xdd):
-    """``|xdd - net(inputs)|^2`` per row, leaving the net's domain counts as they were."""
-    stats = copy.deepcopy(net.stats)
-    try:
-        return np.sum((xdd - net.predict(inputs)) ** 2, axis=1)
-    finally:
-        net.stats = stats
+    """``|xdd - net(inputs)|^2`` per row (the net's domain counts untouched)."""
+    return np.sum((xdd - net.predict(inputs, record=False)) ** 2, axis=1)
 
 
 @dataclass(frozen=True)

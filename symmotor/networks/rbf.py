@@ -615,21 +615,24 @@ class RBFNet:
             raise ValueError(f"targets must have shape ({n}, {self.n_out}), got {t.shape}")
         return t.reshape(n, self.n_out)
 
-    def predict(self, u):
+    def predict(self, u, record=True):
         """Outputs ``W g(u)`` for inputs ``u``; out-of-domain inputs are counted in
-        :attr:`stats`, never clipped.
+        :attr:`stats` (unless ``record`` is False), never clipped.
 
         Parameters
         ----------
         u : array-like
             One input (n_in,) or rows of inputs (N, n_in).
+        record : bool
+            Count the inputs in :attr:`stats` (False for an analysis that only reads the
+            net).
 
         Returns
         -------
         ndarray
             (n_out,) or (N, n_out).
         """
-        u2 = self._inputs(u)
+        u2 = self._inputs(u, record)
         if not len(u2):
             return np.zeros((0, self.n_out))
         y = np.asarray(self._mapped(self.function, len(u2), [1])(u2.T, self.W)).T
